@@ -1,0 +1,425 @@
+"""Start a whole game (or one team against a given server) as local processes, and report on it.
+
+What runs, each in its own process group, logs in ``<run_dir>/logs``:
+
+* a Zenoh router (``apollo3d router``): every service is a client of it;
+* the embedded server (``apollo3d server``), unless a server URL is given;
+* per agent: agent_io, localizer, tracker, coordinator (``apollo3d service
+  <name>``), or all four in one process with ``layout = "process-per-agent"``.
+
+The deploy waits for every service's liveliness token, restarts a crashed
+process with backoff (counted), prints a one-line live status, and at the end
+writes ``summary.json`` into the run directory. Ctrl-C stops everything within
+a few seconds.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import os
+import signal
+import socket
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from shared import keys
+from shared.config import ConfigError, ZenohSettings, zenoh_config
+from shared.framing import frame
+from shared.schemas import GameClock, SchemaError, ServiceStatus, decode
+
+from deploy.registry import AGENT_SERVICES
+from deploy.supervisor import ProcessSpec, Supervisor
+
+log = logging.getLogger("deploy.game")
+
+LAYOUTS = ("process-per-service", "process-per-agent")
+
+
+@dataclass
+class TeamPlan:
+    name: str
+    side: str
+    players: int = 11
+
+
+@dataclass
+class GamePlan:
+    """Everything a game deploy needs (from the command line and the TOML file)."""
+
+    seconds: float = 60.0
+    fast: bool = False
+    seed: int = 0
+    layout: str = "process-per-service"
+    teams: list[TeamPlan] = field(
+        default_factory=lambda: [TeamPlan("Apollo3D", "left"), TeamPlan("Opponent", "right")]
+    )
+    run_dir: str = ""
+    #: an external server (simspark://host:port); empty: start the embedded one
+    server_url: str = ""
+    monitor_port: int = 0
+    start_timeout_s: float = 180.0
+    json_output: bool = False
+    #: extra settings per service name (the TOML's [services.<name>] tables)
+    service_settings: dict[str, dict[str, Any]] = field(default_factory=dict)
+    simulator_settings: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.layout not in LAYOUTS:
+            raise ConfigError(f"layout must be one of {', '.join(LAYOUTS)}, not {self.layout!r}")
+        if self.seconds <= 0:
+            raise ConfigError(f"seconds must be positive, not {self.seconds}")
+        names = [t.name for t in self.teams]
+        if len(set(names)) != len(names):
+            raise ConfigError("the two teams need different names")
+        for t in self.teams:
+            keys.check_team_name(t.name)
+            if not 1 <= t.players <= 11:
+                raise ConfigError(f"team {t.name}: players must be 1..11, not {t.players}")
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "deploy.cli", *args]
+
+
+def _sets(values: dict[str, Any]) -> list[str]:
+    out = []
+    for k, v in values.items():
+        out += ["--set", f"{k}={json.dumps(v) if not isinstance(v, str) else json.dumps(v)}"]
+    return out
+
+
+class GameMonitor:
+    """The deploy's own view of the game over Zenoh: liveliness, clock and service status."""
+
+    def __init__(self) -> None:
+        self.alive: set[str] = set()
+        self.clock: GameClock | None = None
+        self.status: dict[str, ServiceStatus] = {}
+        self.bad_payloads = 0
+        self.token_drops = 0
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._subs: list[Any] = []
+
+    def start(self, session) -> None:
+        self._loop = asyncio.get_running_loop()
+        loop = self._loop
+
+        def bridge(fn):
+            def cb(sample) -> None:
+                try:
+                    loop.call_soon_threadsafe(fn, str(sample.key_expr), sample.kind, sample.payload.to_bytes())
+                except RuntimeError:
+                    pass
+
+            return cb
+
+        self._subs.append(session.liveliness().declare_subscriber(keys.ALL_ALIVE, bridge(self._on_alive), history=True))
+        self._subs.append(session.declare_subscriber(keys.CLOCK, bridge(self._on_clock)))
+        self._subs.append(session.declare_subscriber(keys.ALL_STATUS, bridge(self._on_status)))
+
+    def _on_alive(self, key: str, kind, _payload: bytes) -> None:
+        import zenoh
+
+        if kind == zenoh.SampleKind.PUT:
+            self.alive.add(key)
+        else:
+            self.alive.discard(key)
+            self.token_drops += 1
+
+    def _on_clock(self, _key: str, _kind, payload: bytes) -> None:
+        try:
+            self.clock = decode(payload, GameClock)
+        except SchemaError:
+            self.bad_payloads += 1
+
+    def _on_status(self, key: str, _kind, payload: bytes) -> None:
+        try:
+            self.status[key] = decode(payload, ServiceStatus)
+        except SchemaError:
+            self.bad_payloads += 1
+
+    def close(self) -> None:
+        for sub in self._subs:
+            with contextlib.suppress(Exception):
+                sub.undeclare()
+        self._subs.clear()
+
+
+def expected_alive(plan: GamePlan, embedded: bool) -> dict[str, list[str]]:
+    """The liveliness keys the game needs, by group ("game" and each team name)."""
+    out: dict[str, list[str]] = {"game": [keys.game_alive("simulator")] if embedded else []}
+    for team in plan.teams:
+        out[team.name] = [
+            keys.agent_alive(team.name, unum, svc) for unum in range(1, team.players + 1) for svc in AGENT_SERVICES
+        ]
+    return out
+
+
+def process_specs(plan: GamePlan, router: str, server_url: str, embedded_ports: tuple[int, int] | None) -> list[ProcessSpec]:
+    """The processes of a game, in start order (router excluded)."""
+    specs: list[ProcessSpec] = []
+    common = ["--router", router]
+    if embedded_ports is not None:
+        agent_port, monitor_port = embedded_ports
+        sim = {
+            "agent_port": agent_port,
+            "monitor_port": monitor_port,
+            "mode": "fast" if plan.fast else "realtime",
+            "seed": plan.seed,
+            "start_agents": sum(t.players for t in plan.teams),
+            "stop_after_s": 0.0,
+            **plan.simulator_settings,
+        }
+        specs.append(ProcessSpec("simulator", _cli("service", "simulator", *common, *_sets(sim)), alive_keys=[keys.game_alive("simulator")]))
+    for team in plan.teams:
+        for unum in range(1, team.players + 1):
+            per_service = {
+                "agent_io": {"server": server_url, **plan.service_settings.get("agent_io", {})},
+                "localizer": {"seed": plan.seed, **plan.service_settings.get("localizer", {})},
+                "tracker": dict(plan.service_settings.get("tracker", {})),
+                "coordinator": dict(plan.service_settings.get("coordinator", {})),
+            }
+            ident = ["--team", team.name, "--unum", str(unum)]
+            if plan.layout == "process-per-agent":
+                argv = _cli("service", "agent", *common, *ident)
+                for svc, values in per_service.items():
+                    argv += [a.replace("--set", "--set") for a in _sets({f"{svc}.{k}": v for k, v in values.items()})]
+                specs.append(
+                    ProcessSpec(
+                        f"{team.name}-{unum}",
+                        argv,
+                        alive_keys=[keys.agent_alive(team.name, unum, s) for s in AGENT_SERVICES],
+                    )
+                )
+            else:
+                for svc in AGENT_SERVICES:
+                    specs.append(
+                        ProcessSpec(
+                            f"{team.name}-{unum}-{svc}",
+                            _cli("service", svc, *common, *ident, *_sets(per_service[svc])),
+                            alive_keys=[keys.agent_alive(team.name, unum, svc)],
+                        )
+                    )
+    return specs
+
+
+async def wait_for_router(endpoint: str, timeout_s: float = 20.0) -> None:
+    host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            _, w = await asyncio.open_connection(host, int(port))
+            w.close()
+            return
+        except OSError:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the Zenoh router did not come up on {endpoint}") from None
+            await asyncio.sleep(0.05)
+
+
+async def send_trainer(host: str, port: int, command: str) -> None:
+    """Send one trainer command to a monitor port."""
+    reader, writer = await asyncio.open_connection(host, port)
+    try:
+        writer.write(frame(command.encode("ascii")))
+        await writer.drain()
+    finally:
+        writer.close()
+        with contextlib.suppress(Exception):
+            await writer.wait_closed()
+
+
+def _status_line(mon: GameMonitor, plan: GamePlan, expected_total: int, wall0: float) -> str:
+    c = mon.clock
+    if c is None:
+        return f"waiting for the server... services {len(mon.alive)}/{expected_total}"
+    wall = time.monotonic() - wall0
+    rtf = c.sim_time_s / wall if wall > 0 else 0.0
+    return (
+        f"t={c.sim_time_s:6.1f}s/{plan.seconds:.0f}s  {c.play_mode:<14} "
+        f"{c.team_left or 'left'} {c.score_left}:{c.score_right} {c.team_right or 'right'}  "
+        f"players {c.connected_left}+{c.connected_right}  services {len(mon.alive)}/{expected_total}  "
+        f"x{rtf:4.1f} realtime  late {c.late_cycles}"
+    )
+
+
+def _sum_counter(statuses: list[ServiceStatus], name: str) -> int:
+    return int(sum(s.counters.get(name, 0) for s in statuses))
+
+
+def build_summary(
+    plan: GamePlan,
+    mon: GameMonitor,
+    sup: Supervisor,
+    expected: dict[str, list[str]],
+    wall_seconds: float,
+    first_clock: GameClock | None,
+) -> dict[str, Any]:
+    clock = mon.clock
+    cycles = clock.cycle - (first_clock.cycle if first_clock else 0) if clock else 0
+    sim_seconds = round(cycles * 0.02, 3)
+    summary: dict[str, Any] = {
+        "sim_seconds": sim_seconds,
+        "wall_seconds": round(wall_seconds, 3),
+        "realtime_factor": round(sim_seconds / wall_seconds, 3) if wall_seconds > 0 else 0.0,
+        "cycles": cycles,
+        "late_cycles": clock.late_cycles if clock else 0,
+        "mode": "fast" if plan.fast else "realtime",
+        "seed": plan.seed,
+        "layout": plan.layout,
+        "run_dir": str(sup.run_dir),
+        "teams": {},
+    }
+    for team in plan.teams:
+        side = team.side
+        statuses = [
+            st for key, st in mon.status.items() if key.startswith(f"{keys.ROOT}/{team.name}/agent/")
+        ]
+        io = [st for st in statuses if st.service == "agent_io"]
+        team_procs = [c for n, c in sup.children.items() if n.startswith(f"{team.name}-")]
+        connected = 0
+        goals = 0
+        if clock is not None:
+            connected = clock.connected_left if side == "left" else clock.connected_right
+            goals = clock.score_left if side == "left" else clock.score_right
+        exp = expected[team.name]
+        summary["teams"][side] = {
+            "name": team.name,
+            "players_connected": connected,
+            "goals": goals,
+            "services": {
+                "expected": len(exp),
+                "alive": sum(1 for k in exp if k in mon.alive),
+                "restarts": sum(c.restarts for c in team_procs),
+            },
+            "percepts": {
+                "published": _sum_counter(io, "percepts_published"),
+                "parse_errors": _sum_counter(io, "parse_errors"),
+            },
+            "decode_errors": _sum_counter(statuses, "decode_errors"),
+            "decision_timeouts": _sum_counter(io, "decision_timeouts"),
+            "late_actions": _sum_counter(io, "late_actions"),
+        }
+    sim = mon.status.get(keys.game_status("simulator"))
+    if sim is not None:
+        summary["simulator"] = {
+            k: v for k, v in sim.counters.items() if k in ("kicks", "bad_frames", "bad_effectors", "syn_timeouts", "late_cycles")
+        }
+    return summary
+
+
+async def run_game(plan: GamePlan) -> dict[str, Any]:
+    """Play the game the plan describes; returns (and writes) the summary."""
+    import zenoh
+
+    run_dir = Path(plan.run_dir or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-seed{plan.seed}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    sup = Supervisor(run_dir)
+    router_port = free_port()
+    router = f"tcp/127.0.0.1:{router_port}"
+    embedded = not plan.server_url
+    ports = (free_port(), plan.monitor_port or free_port()) if embedded else None
+    server_url = plan.server_url or f"simspark://127.0.0.1:{ports[0]}"
+    expected = expected_alive(plan, embedded)
+    expected_total = sum(len(v) for v in expected.values())
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, stop.set)
+    (run_dir / "plan.json").write_text(json.dumps(asdict(plan), indent=2))
+    mon = GameMonitor()
+    session = None
+    interactive = sys.stderr.isatty()
+    wall0 = time.monotonic()
+    first_clock: GameClock | None = None
+    interrupted = False
+    try:
+        await sup.start(ProcessSpec("router", _cli("router", "--listen", router)))
+        await wait_for_router(router)
+        session = zenoh.open(zenoh_config(ZenohSettings(connect=[router])))
+        mon.start(session)
+        for spec in process_specs(plan, router, server_url, ports):
+            await sup.start(spec)
+        # Every service up (liveliness) before the clock matters.
+        deadline = time.monotonic() + plan.start_timeout_s
+        all_keys = [k for v in expected.values() for k in v]
+        while not stop.is_set():
+            missing = [k for k in all_keys if k not in mon.alive]
+            if not missing:
+                break
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"{len(missing)} services did not come up, e.g. {missing[:3]}")
+            await asyncio.sleep(0.1)
+        log.info("all services alive", extra={"fields": {"services": expected_total}})
+        last_print = 0.0
+        while not stop.is_set():
+            clock = mon.clock
+            if clock is not None and first_clock is None:
+                first_clock = clock
+                wall0 = time.monotonic()
+            if clock is not None and first_clock is not None and (clock.cycle - first_clock.cycle) * 0.02 >= plan.seconds:
+                break
+            now = time.monotonic()
+            if now - last_print >= (0.5 if interactive else 5.0):
+                line = _status_line(mon, plan, expected_total, wall0)
+                print(("\r" + line) if interactive else line, end="" if interactive else "\n", file=sys.stderr, flush=True)
+                last_print = now
+            await asyncio.sleep(0.05)
+        interrupted = stop.is_set()
+        wall_seconds = time.monotonic() - wall0
+        if interactive:
+            print(file=sys.stderr)
+        # Freeze the game, then give every service one status period to report its final counters.
+        if embedded and ports is not None:
+            with contextlib.suppress(OSError):
+                await send_trainer("127.0.0.1", ports[1], "(killsim)")
+        final_clock = mon.clock
+        await asyncio.sleep(1.3)
+        if final_clock is not None:
+            mon.clock = final_clock
+        summary = build_summary(plan, mon, sup, expected, wall_seconds, first_clock)
+        summary["interrupted"] = interrupted
+    finally:
+        mon.close()
+        if session is not None:
+            session.close()
+        await sup.stop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(Exception):
+                loop.remove_signal_handler(sig)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def print_summary(summary: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(summary))
+        return
+    print(f"game over after {summary['sim_seconds']:.1f} s simulated in {summary['wall_seconds']:.1f} s "
+          f"(x{summary['realtime_factor']:.2f} real time, {summary['mode']}), "
+          f"{summary['cycles']} cycles, {summary['late_cycles']} late")
+    for side in ("left", "right"):
+        t = summary["teams"].get(side)
+        if not t:
+            continue
+        sv = t["services"]
+        print(
+            f"  {side:5} {t['name']:<12} goals {t['goals']}  players {t['players_connected']}  "
+            f"services {sv['alive']}/{sv['expected']} alive, {sv['restarts']} restarts  "
+            f"percepts {t['percepts']['published']} ({t['percepts']['parse_errors']} parse errors)"
+        )
+    print(f"  summary: {summary['run_dir']}/summary.json")
