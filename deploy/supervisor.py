@@ -81,7 +81,8 @@ class Supervisor:
         spec = child.spec
         logfile = open(self.log_dir / f"{spec.name}.log", "ab")
         try:
-            env = {**os.environ, **spec.env}
+            # Every child carries the run directory, so tools (and tests) can find a game's processes.
+            env = {**os.environ, "APOLLO3D_RUN_DIR": str(self.run_dir.resolve()), **spec.env}
             child.process = await asyncio.create_subprocess_exec(
                 *spec.argv,
                 stdin=asyncio.subprocess.DEVNULL,

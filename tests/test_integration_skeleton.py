@@ -1,0 +1,251 @@
+"""Integration: real router, real embedded server, real service processes.
+
+These start processes and talk to them over TCP and Zenoh; they assert
+behaviour (what arrives where, what is counted, what is left running), never
+timings.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from shared import keys
+from shared.framing import frame
+from shared.geometry import camera_in_body, camera_to_body, body_to_field
+from shared.robots import NAO
+from shared.schemas import GroundTruth, Percept, ServiceStatus, decode
+
+from conftest import REPO, cli, free_port, processes_with_env, spawn, stop, wait_port
+
+pytestmark = pytest.mark.integration
+
+
+class Collector:
+    """Decoded messages of one key expression, appended from Zenoh's threads."""
+
+    def __init__(self, session, key: str, schema=None, liveliness: bool = False):
+        self.items: list = []
+        self.bad = 0
+
+        def on_sample(sample):
+            if liveliness:
+                self.items.append((str(sample.key_expr), str(sample.kind)))
+                return
+            try:
+                msg = decode(sample.payload.to_bytes(), schema) if schema else sample.payload.to_bytes()
+            except Exception:
+                self.bad += 1
+                return
+            self.items.append((str(sample.key_expr), msg))
+
+        if liveliness:
+            self.sub = session.liveliness().declare_subscriber(key, on_sample, history=True)
+        else:
+            self.sub = session.declare_subscriber(key, on_sample)
+
+    def close(self):
+        self.sub.undeclare()
+
+
+async def wait_until(predicate, timeout_s: float = 60.0, what: str = "condition"):
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        await asyncio.sleep(0.05)
+
+
+def _start_server(tmp_path, router, agents: int, mode: str = "fast", seed: int = 7, **extra):
+    agent_port, monitor_port = free_port(), free_port()
+    sets = [
+        "--set", f"agent_port={agent_port}", "--set", f"monitor_port={monitor_port}",
+        "--set", f'mode="{mode}"', "--set", f"seed={seed}", "--set", f"start_agents={agents}",
+    ]
+    for k, v in extra.items():
+        sets += ["--set", f"{k}={json.dumps(v)}"]
+    proc = spawn(cli("service", "simulator", "--router", router, *sets), tmp_path / "simulator.log")
+    wait_port(agent_port)
+    return proc, agent_port, monitor_port
+
+
+def _start_agent(tmp_path, router, team: str, unum: int, agent_port: int):
+    return spawn(
+        cli("service", "agent", "--router", router, "--team", team, "--unum", str(unum),
+            "--set", f'agent_io.server="simspark://127.0.0.1:{agent_port}"'),
+        tmp_path / f"{team}-{unum}.log",
+    )
+
+
+async def test_two_agents_percepts_arrive_and_agree_with_the_truth(tmp_path, router, zenoh_session):
+    """Two agents (one per team) play on the embedded server; their percepts are where the keys say.
+
+    The ball each agent sees, projected with its *true* pose and head angles,
+    lands on the true ball within the server's noise model.
+    """
+    percepts = Collector(zenoh_session, "apollo3d/*/agent/*/percept", Percept)
+    truth = Collector(zenoh_session, keys.TRUTH, GroundTruth)
+    server, agent_port, _ = _start_server(tmp_path, router, agents=2)
+    agents = [
+        _start_agent(tmp_path, router, "Apollo3D", 1, agent_port),
+        _start_agent(tmp_path, router, "Opponent", 1, agent_port),
+    ]
+    try:
+        await wait_until(lambda: len(truth.items) > 200, 90, "200 cycles of truth")
+        by_key: dict[str, list[Percept]] = {}
+        for key, p in percepts.items:
+            by_key.setdefault(key, []).append(p)
+        assert set(by_key) == {keys.percept("Apollo3D", 1), keys.percept("Opponent", 1)}
+        assert {p.agent.side for p in by_key[keys.percept("Opponent", 1)]} == {"right"}
+        assert percepts.bad == 0 and truth.bad == 0
+        truth_by_cycle = {t.cycle: t for _, t in truth.items}
+        checked = 0
+        for key, plist in by_key.items():
+            for p in plist:
+                t = truth_by_cycle.get(p.cycle)
+                if p.vision is None or p.vision.ball is None or t is None:
+                    continue
+                me = next(a for a in t.agents if a.side == p.agent.side and a.unum == 1)
+                sign = 1.0 if me.side == "left" else -1.0
+                x, y = sign * me.x, sign * me.y
+                theta = me.theta if sign > 0 else me.theta + math.pi
+                pos, rot = camera_in_body(NAO, me.head_pan, me.head_tilt)
+                ball_body = camera_to_body(np.array(p.vision.ball), pos, rot)
+                ball_field = body_to_field(ball_body, x, y, theta)
+                true_ball = np.array([sign * t.ball[0], sign * t.ball[1]])
+                d = p.vision.ball[0]
+                # 0.1 % of d noise, 5 mm calibration, 2-decimal rounding, 3-sigma: generous but not vague.
+                tol = 0.02 + 0.01 * d
+                assert np.hypot(*(ball_field[:2] - true_ball)) < tol, (key, p.cycle, ball_field, true_ball)
+                checked += 1
+        assert checked >= 10
+    finally:
+        for a in agents:
+            stop(a)
+        stop(server)
+        percepts.close()
+        truth.close()
+
+
+async def test_deploy_restarts_a_killed_service(tmp_path, router, zenoh_session):
+    """A supervised service killed with SIGKILL is restarted and its liveliness token returns."""
+    from deploy.supervisor import ProcessSpec, Supervisor
+
+    alive = Collector(zenoh_session, keys.agent_alive("Apollo3D", 4, "localizer"), liveliness=True)
+    sup = Supervisor(tmp_path / "run", initial_backoff_s=0.1)
+    try:
+        await sup.start(
+            ProcessSpec("loc", cli("service", "localizer", "--router", router, "--team", "Apollo3D", "--unum", "4"))
+        )
+        await wait_until(lambda: any("PUT" in k for _, k in alive.items), 60, "token up")
+        first_pid = sup.pids()["loc"]
+        sup.kill("loc")
+        await wait_until(lambda: any("DELETE" in k for _, k in alive.items), 30, "token gone")
+        await wait_until(lambda: sum("PUT" in k for _, k in alive.items) >= 2, 60, "token back")
+        assert sup.children["loc"].restarts == 1
+        assert sup.pids()["loc"] != first_pid
+    finally:
+        await sup.stop()
+        alive.close()
+    assert processes_with_env("APOLLO3D_RUN_DIR", str((tmp_path / "run").resolve())) == []
+
+
+async def _fake_server(frames_per_connection: list[list[bytes]], connections: list[int]):
+    """A SimSpark-like TCP server that sends scripted frames on each successive connection."""
+
+    async def handle(reader, writer):
+        index = len(connections)
+        connections.append(index)
+        script = frames_per_connection[min(index, len(frames_per_connection) - 1)]
+        try:
+            for raw in script:
+                writer.write(raw)
+                await writer.drain()
+                await asyncio.sleep(0.05)
+            await asyncio.sleep(30)
+        except (ConnectionError, asyncio.CancelledError):
+            pass
+        finally:
+            writer.close()
+
+    return await asyncio.start_server(handle, "127.0.0.1", 0)
+
+
+async def test_agent_io_survives_malformed_and_oversized_frames(tmp_path, router, zenoh_session):
+    """Garbage perceptions are counted as parse errors, a 2 GB length prefix as a bad frame; it reconnects."""
+    good = b"(time (now 1.00))(GS (unum 2) (team left) (t 0.00) (pm BeforeKickOff))(HJ (n hj1) (ax 0.00))"
+    script_bad = [
+        frame(b"(time (now 0.98))"),          # the answer to scene
+        frame(good),
+        frame(b"(time (now 1.02)(GS (t 0.0"),   # truncated: unbalanced
+        frame("(time (now 1.04))(é)".encode("latin-1")),  # non-ASCII
+        frame(b"(time (now abc))"),            # not a number
+        b"\x7f\xff\xff\xff" + b"xxxx",          # a 2 GB length prefix
+    ]
+    script_good = [frame(b"(time (now 0.98))"), frame(good)]
+    connections: list[int] = []
+    server = await _fake_server([script_bad, script_good], connections)
+    port = server.sockets[0].getsockname()[1]
+    status = Collector(zenoh_session, keys.agent_status("Apollo3D", 2, "agent_io"), ServiceStatus)
+    percepts = Collector(zenoh_session, keys.percept("Apollo3D", 2), Percept)
+    proc = spawn(
+        cli("service", "agent_io", "--router", router, "--team", "Apollo3D", "--unum", "2",
+            "--set", f'server="simspark://127.0.0.1:{port}"', "--set", "decision_timeout_s=0.05"),
+        tmp_path / "agent_io.log",
+    )
+    try:
+        def counters():
+            return status.items[-1][1].counters if status.items else {}
+
+        await wait_until(
+            lambda: counters().get("bad_frames", 0) >= 1 and counters().get("connections", 0) >= 2
+            and counters().get("parse_errors", 0) >= 3,
+            60, "bad frame counted and reconnect",
+        )
+        c = counters()
+        assert c["parse_errors"] == 3
+        assert c["percepts_published"] >= 2
+        assert len(connections) >= 2
+        assert proc.poll() is None, "agent_io must survive bad input"
+        assert len(percepts.items) >= 2
+    finally:
+        stop(proc)
+        server.close()
+        status.close()
+        percepts.close()
+
+
+def test_ctrl_c_stops_a_game_and_leaves_no_process(tmp_path):
+    """SIGINT to `apollo3d game` stops the router, server and every service: nothing is left."""
+    run_dir = tmp_path / "game"
+    proc = subprocess.Popen(
+        cli("game", "--seconds", "600", "--fast", "--players", "2", "--run-dir", str(run_dir)),
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        marker = str(run_dir.resolve())
+        # 1 router + 1 server + 2 teams x 2 players x 4 services
+        while len(processes_with_env("APOLLO3D_RUN_DIR", marker)) < 18:
+            assert proc.poll() is None, proc.stdout.read().decode()
+            assert time.monotonic() < deadline, "the game's processes did not start"
+            time.sleep(0.2)
+        time.sleep(3.0)
+        os.kill(proc.pid, signal.SIGINT)
+        proc.wait(30)
+        assert proc.returncode == 130
+        assert processes_with_env("APOLLO3D_RUN_DIR", marker) == []
+        summary = json.loads((run_dir / "summary.json").read_text())
+        assert summary["interrupted"] is True
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
