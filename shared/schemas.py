@@ -45,6 +45,7 @@ __all__ = [
     "Say",
     "Hear",
     "SayRejected",
+    "TeamReport",
     "AgentTruth",
     "GroundTruth",
     "GameClock",
@@ -314,6 +315,31 @@ class SayRejected(Message):
     cycle: int
     message: str
     reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class TeamReport(Message):
+    """A teammate's 20-byte message as decoded by the listener (``listener``).
+
+    ``cycle`` is the cycle it was heard in, ``age_s`` how old its content was
+    then (the channel's delay). Positions are in the team frame; ``roles``
+    are :class:`shared.team_message.Role` codes, one per player 1..11.
+    """
+
+    KIND: ClassVar[str] = "team_report"
+    listener: AgentId
+    cycle: int
+    sender: int
+    age_s: float
+    fallen: bool = False
+    sees_ball: bool = False
+    position_confident: bool = False
+    ball: Optional[tuple[float, float]] = None
+    position: Optional[tuple[float, float]] = None
+    roles: list[int] = field(default_factory=list)
+    vote_hero: Optional[int] = None
+    vote_weight: float = 0.0
+    slot_counter: int = 0
 
 
 # --- game level ---------------------------------------------------------------
