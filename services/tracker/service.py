@@ -1,0 +1,83 @@
+"""The tracker service: Kalman tracks of the ball and the players on Zenoh.
+
+Subscribes to the agent's percepts and its pose; publishes the world model on
+the agent's ``world`` key for every percept, once the pose of the same cycle
+has arrived (or ``pose_timeout_s`` passed, then with the latest pose), so the
+result does not depend on message timing.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from dataclasses import dataclass
+
+from shared import keys
+from shared.field import field_by_name
+from shared.schemas import Percept, Pose
+from shared.service import Service
+
+from services.tracker.ball import TrackerInputError
+from services.tracker.world_tracker import WorldTracker
+
+
+@dataclass
+class TrackerSettings:
+    team: str = "Apollo3D"
+    unum: int = 1
+    field: str = "simspark"
+    pose_timeout_s: float = 0.5
+
+
+class TrackerService(Service):
+    name = "tracker"
+
+    def __init__(self, settings: TrackerSettings) -> None:
+        super().__init__(settings.team, settings.unum)
+        self.settings = settings
+        self.field = field_by_name(settings.field)
+        self._tracker: WorldTracker | None = None
+        self._poses: dict[int, Pose] = {}
+        self._latest_pose: Pose | None = None
+        self._pose_arrived = asyncio.Event()
+
+    def _on_pose(self, pose: Pose) -> None:
+        self._poses[pose.cycle] = pose
+        self._latest_pose = pose
+        self._pose_arrived.set()
+        if len(self._poses) > 64:
+            for c in sorted(self._poses)[:-32]:
+                del self._poses[c]
+
+    async def _pose_for(self, cycle: int) -> Pose | None:
+        deadline = asyncio.get_running_loop().time() + self.settings.pose_timeout_s
+        while cycle not in self._poses:
+            remaining = deadline - asyncio.get_running_loop().time()
+            if remaining <= 0:
+                self.count("pose_timeouts")
+                return self._latest_pose
+            self._pose_arrived.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._pose_arrived.wait(), remaining)
+        return self._poses[cycle]
+
+    async def main(self) -> None:
+        s = self.settings
+        self.world_pub = self.publisher(keys.world(s.team, s.unum))
+        self.subscribe(keys.pose(s.team, s.unum), Pose, self._on_pose)
+        percepts = self.subscribe(keys.percept(s.team, s.unum), Percept, maxsize=64)
+        while True:
+            percept = await percepts.get()
+            pose = await self._pose_for(percept.cycle)
+            if pose is None:
+                continue
+            if self._tracker is None or self._tracker.agent.side != percept.agent.side:
+                self._tracker = WorldTracker(self.field.in_team_frame(percept.agent.side), percept.agent)
+            try:
+                self._tracker.on_percept(percept, pose)
+            except TrackerInputError as exc:
+                self.count("rejected_percepts")
+                self.errors.warning("tracker_input", "percept refused by the tracker", error=str(exc))
+                continue
+            self.world_pub.put(self._tracker.world(percept.cycle))
+            self.count("worlds_published")
