@@ -181,6 +181,7 @@ def process_specs(plan: GamePlan, router: str, server_url: str, embedded_ports: 
             "seed": plan.seed,
             "start_agents": sum(t.players for t in plan.teams),
             "stop_after_s": 0.0,
+            **{f"team_{t.side}": t.name for t in plan.teams},
             **plan.simulator_settings,
         }
         specs.append(ProcessSpec("simulator", _cli("service", "simulator", *common, *_sets(sim)), alive_keys=[keys.game_alive("simulator")]))

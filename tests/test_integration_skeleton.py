@@ -94,7 +94,7 @@ async def test_two_agents_percepts_arrive_and_agree_with_the_truth(tmp_path, rou
     """
     percepts = Collector(zenoh_session, "apollo3d/*/agent/*/percept", Percept)
     truth = Collector(zenoh_session, keys.TRUTH, GroundTruth)
-    server, agent_port, _ = _start_server(tmp_path, router, agents=2)
+    server, agent_port, _ = _start_server(tmp_path, router, agents=2, team_left="Apollo3D", team_right="Opponent")
     agents = [
         _start_agent(tmp_path, router, "Apollo3D", 1, agent_port),
         _start_agent(tmp_path, router, "Opponent", 1, agent_port),
