@@ -102,7 +102,7 @@ def _plan_from_args(args: argparse.Namespace, teams) -> "Any":
         "seconds": args.seconds if args.seconds is not None else game.get("seconds", 60.0),
         "fast": args.fast or bool(game.get("fast", False)),
         "seed": args.seed if args.seed is not None else game.get("seed", 0),
-        "layout": args.layout or game.get("layout", "process-per-service"),
+        "layout": args.layout or game.get("layout", "process-per-agent"),
         "run_dir": args.run_dir or "",
         "json_output": args.json,
         "service_settings": file_values.get("services", {}),

@@ -55,7 +55,11 @@ class GamePlan:
     seconds: float = 60.0
     fast: bool = False
     seed: int = 0
-    layout: str = "process-per-service"
+    #: "process-per-agent" (the default: the four services of an agent share one process and
+    #: hand messages to each other on its event loop) or "process-per-service" (each its own
+    #: process; every message crosses the router). On a 2-core machine the first plays an
+    #: 11-v-11 game about 2.5 times faster (figures in the README).
+    layout: str = "process-per-agent"
     teams: list[TeamPlan] = field(
         default_factory=lambda: [TeamPlan("Apollo3D", "left"), TeamPlan("Opponent", "right")]
     )

@@ -45,6 +45,12 @@ def _coordinator():
     return CoordinatorService, CoordinatorSettings
 
 
+def _channel_emulator():
+    from services.channel_emulator.service import ChannelEmulatorService, ChannelEmulatorSettings
+
+    return ChannelEmulatorService, ChannelEmulatorSettings
+
+
 def _simulator():
     from services.simulator.server import SimulatorService, SimulatorSettings
 
@@ -59,6 +65,9 @@ SERVICES: dict[str, ServiceEntry] = {
         ServiceEntry("tracker", "agent", _tracker, "Kalman tracking of the ball and the players"),
         ServiceEntry("coordinator", "agent", _coordinator, "decisions: behaviour and actions"),
         ServiceEntry("simulator", "game", _simulator, "the embedded SimSpark-compatible server"),
+        ServiceEntry(
+            "channel_emulator", "team", _channel_emulator, "the team's say/hear channel (server rules, or a shadow)"
+        ),
     )
 }
 

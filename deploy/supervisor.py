@@ -1,8 +1,8 @@
 """A supervisor of local processes: start, watch, restart with backoff, stop, leave no orphan.
 
 Every child runs in its own process group (``start_new_session``) with its
-stdout and stderr in ``<run_dir>/logs/<name>.log``. A child that exits while
-it should be running is restarted after a backoff that doubles up to
+stdout and stderr in ``<run_dir>/logs/<name>.log``. A child that exits with a
+non-zero code (or is killed) while it should be running is restarted after a backoff that doubles up to
 ``max_backoff_s`` (and resets once a child has stayed up for a while); the
 restarts are counted. :meth:`Supervisor.stop` sends SIGTERM to every group,
 waits ``grace_s`` and SIGKILLs what is left, so Ctrl-C leaves nothing behind.
@@ -100,7 +100,8 @@ class Supervisor:
             assert child.process is not None
             code = await child.process.wait()
             child.exits.append(code)
-            if self._stopping or not child.spec.restart:
+            # Exit code 0 is a deliberate stop (the simulator after (killsim)); anything else is a crash.
+            if self._stopping or not child.spec.restart or code == 0:
                 return
             up_for = time.monotonic() - child.started_at
             if up_for > 10.0:

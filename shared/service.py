@@ -12,6 +12,16 @@ to the event loop with ``loop.call_soon_threadsafe`` and decodes them there;
 a payload that does not decode is counted (``decode_errors``), logged at a
 limited rate, and dropped, never raised into the service.
 
+Services of one process that publish and subscribe to each other do not go
+through Zenoh's threads: every publisher is declared for remote destinations
+only and every subscriber for remote origins only (Zenoh's ``Locality``),
+and the process's :class:`LocalBus` hands the message object itself to the
+local subscribers on the event loop. Remote subscribers (other processes,
+other hosts, evaluation tools) still get every message through Zenoh. On a
+small machine this matters: each Zenoh delivery costs a thread hand-off and a
+loop wake-up (about 0.3 ms of CPU measured here), while a local hand-off is a
+``loop.call_soon``.
+
 Stopping: SIGINT or SIGTERM cancels every service task; services clean up in
 ``finally`` blocks; the session is closed last. The whole stop takes well
 under a second.
@@ -34,7 +44,7 @@ from shared import keys
 from shared.config import ZenohSettings, zenoh_config
 from shared.schemas import Message, SchemaError, ServiceStatus, decode
 
-__all__ = ["Service", "Inbox", "run_services", "setup_logging", "RateLimitedLog"]
+__all__ = ["Service", "Inbox", "LocalBus", "Publisher", "run_services", "setup_logging", "RateLimitedLog"]
 
 STATUS_PERIOD_S = 1.0
 
@@ -138,6 +148,21 @@ class Inbox:
                     f"decode:{self.key}", "dropped a payload that does not decode", key=key, error=str(exc)
                 )
                 return
+        self._accept(key, message)
+
+    # Runs on the event loop: a message object from a service of the same process.
+    def _deliver_local(self, key: str, message: Any) -> None:
+        if self._schema is None:
+            self._deliver(key, message.encode() if isinstance(message, Message) else message)
+            return
+        if not isinstance(message, self._schema):
+            self._deliver(key, message.encode() if isinstance(message, Message) else bytes(message))
+            return
+        self.received += 1
+        self._accept(key, message)
+
+    def _accept(self, key: str, message: Any) -> None:
+        svc = self._service
         if self._handler is not None:
             try:
                 self._handler(message)
@@ -185,18 +210,59 @@ class Inbox:
             self._subscriber = None
 
 
+class LocalBus:
+    """The subscriptions of one process's services, for same-process delivery.
+
+    Matching uses Zenoh's own key-expression intersection, computed once per
+    (publisher key, subscription) pair.
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self.loop = loop
+        self._inboxes: list[Inbox] = []
+        self._matches: dict[str, list[Inbox]] = {}
+
+    def add(self, inbox: Inbox) -> None:
+        self._inboxes.append(inbox)
+        self._matches.clear()
+
+    def remove(self, inbox: Inbox) -> None:
+        if inbox in self._inboxes:
+            self._inboxes.remove(inbox)
+            self._matches.clear()
+
+    def matching(self, key: str) -> list[Inbox]:
+        found = self._matches.get(key)
+        if found is None:
+            import zenoh
+
+            pub_key = zenoh.KeyExpr(key)
+            found = [i for i in self._inboxes if zenoh.KeyExpr(i.key).intersects(pub_key)]
+            self._matches[key] = found
+        return found
+
+    def deliver(self, key: str, message: Any) -> None:
+        for inbox in self.matching(key):
+            self.loop.call_soon(inbox._deliver_local, key, message)
+
+
 class Publisher:
-    """Encodes messages and puts them on one key."""
+    """Puts messages on one key: to other processes through Zenoh, to this process through its bus."""
 
     def __init__(self, service: "Service", key: str) -> None:
+        import zenoh
+
         self.key = key
         self._service = service
-        self._pub = service.session.declare_publisher(key)
+        self._bus = service.bus
+        self._pub = service.session.declare_publisher(key, allowed_destination=zenoh.Locality.REMOTE)
         self.sent = 0
 
     def put(self, message: Message | bytes) -> None:
         payload = message if isinstance(message, (bytes, bytearray)) else message.encode()
         self._pub.put(payload)
+        if self._bus is not None:
+            self._bus.deliver(self.key, message)
         self.sent += 1
 
     def close(self) -> None:
@@ -229,6 +295,7 @@ class Service:
         self.errors = RateLimitedLog(self.log)
         self._inboxes: list[Inbox] = []
         self._publishers: list[Publisher] = []
+        self.bus: LocalBus | None = None
         self._token = None
         self._started = time.monotonic()
 
@@ -260,8 +327,12 @@ class Service:
             except RuntimeError:  # the loop is closing
                 pass
 
-        inbox._subscriber = self.session.declare_subscriber(key, on_sample)
+        import zenoh
+
+        inbox._subscriber = self.session.declare_subscriber(key, on_sample, allowed_origin=zenoh.Locality.REMOTE)
         self._inboxes.append(inbox)
+        if self.bus is not None:
+            self.bus.add(inbox)
         return inbox
 
     def publisher(self, key: str) -> Publisher:
@@ -284,8 +355,9 @@ class Service:
         raise NotImplementedError
 
     # --- lifecycle (called by run_services) ---------------------------------------
-    async def _run(self, session) -> None:
+    async def _run(self, session, bus: LocalBus | None = None) -> None:
         self.session = session
+        self.bus = bus
         self.loop = asyncio.get_running_loop()
         status_pub = self.publisher(keys.status_key(self.team, self.unum, self.name))
         self._token = session.liveliness().declare_token(keys.alive_key(self.team, self.unum, self.name))
@@ -310,6 +382,8 @@ class Service:
 
     def _close(self) -> None:
         for inbox in self._inboxes:
+            if self.bus is not None:
+                self.bus.remove(inbox)
             inbox.close()
         for pub in self._publishers:
             pub.close()
@@ -353,7 +427,8 @@ async def run_services(
         try:
             async with asyncio.TaskGroup() as tg:
                 watcher = tg.create_task(watch_stop())
-                runs = [tg.create_task(s._run(session), name=s.instance) for s in services]
+                bus = LocalBus(loop)
+                runs = [tg.create_task(s._run(session, bus), name=s.instance) for s in services]
                 await asyncio.gather(*runs)
                 watcher.cancel()
         except* _StopRequested:
