@@ -19,7 +19,8 @@ from shared.config import ConfigError, ZenohSettings, apply_overrides, load, loa
 
 BENCHES = {
     "parser": "bench.parser",
-    "channel": "bench.channel_codec",
+    "channel": "bench.channel",
+    "channel_codec": "bench.channel_codec",
     "localization": "bench.localization",
     "tracking": "bench.tracking",
 }
@@ -53,11 +54,11 @@ def cmd_service(args: argparse.Namespace) -> int:
     services = []
     for name in names:
         values = dict(section.get(name, {}))
-        if SERVICES[name].scope == "agent":
-            if args.team:
-                values["team"] = args.team
-            if args.unum:
-                values["unum"] = args.unum
+        scope = SERVICES[name].scope
+        if scope in ("agent", "team") and args.team:
+            values["team"] = args.team
+        if scope == "agent" and args.unum:
+            values["unum"] = args.unum
         if args.name == "agent":
             overrides = [s.split(".", 1)[1] for s in args.set if s.startswith(name + ".")]
         else:

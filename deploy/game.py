@@ -168,7 +168,7 @@ def expected_alive(plan: GamePlan, embedded: bool) -> dict[str, list[str]]:
     for team in plan.teams:
         out[team.name] = [
             keys.agent_alive(team.name, unum, svc) for unum in range(1, team.players + 1) for svc in AGENT_SERVICES
-        ]
+        ] + [keys.team_alive(team.name, "channel_emulator")]
     return out
 
 
@@ -189,6 +189,22 @@ def process_specs(plan: GamePlan, router: str, server_url: str, embedded_ports: 
             **plan.simulator_settings,
         }
         specs.append(ProcessSpec("simulator", _cli("service", "simulator", *common, *_sets(sim)), alive_keys=[keys.game_alive("simulator")]))
+    names = [t.name for t in plan.teams]
+    for team in plan.teams:
+        others = [n for n in names if n != team.name]
+        channel = {
+            "opponent": others[0] if others else "",
+            # With a real server the server carries the messages; the emulator only predicts them.
+            "mode": "emulate" if embedded_ports is not None else "shadow",
+            **plan.service_settings.get("channel_emulator", {}),
+        }
+        specs.append(
+            ProcessSpec(
+                f"{team.name}-channel",
+                _cli("service", "channel_emulator", *common, "--team", team.name, *_sets(channel)),
+                alive_keys=[keys.team_alive(team.name, "channel_emulator")],
+            )
+        )
     for team in plan.teams:
         for unum in range(1, team.players + 1):
             per_service = {
@@ -265,6 +281,24 @@ def _sum_counter(statuses: list[ServiceStatus], name: str) -> int:
     return int(sum(s.counters.get(name, 0) for s in statuses))
 
 
+def channel_summary(status: ServiceStatus) -> dict[str, Any]:
+    """The team channel's figures from its emulator's status counters and gauges."""
+    c, g = status.counters, status.gauges
+    rejected = {k[len("rejected_"):]: v for k, v in c.items() if k.startswith("rejected_")}
+    return {
+        "offered": c.get("offered", 0),
+        "delivered": c.get("delivered", 0),
+        "rejected": rejected,
+        "lost_to_capacity": c.get("lost_to_capacity", 0),
+        "late_says": c.get("late_says", 0),
+        "utilization": round(g.get("utilization", 0.0), 4),
+        "age_of_information_s": {
+            "median": g.get("aoi_median_s"),
+            "p95": g.get("aoi_p95_s"),
+        },
+    }
+
+
 def build_summary(
     plan: GamePlan,
     mon: GameMonitor,
@@ -318,6 +352,13 @@ def build_summary(
             "decision_timeouts": _sum_counter(io, "decision_timeouts"),
             "late_actions": _sum_counter(io, "late_actions"),
         }
+        channel = mon.status.get(keys.team_status(team.name, "channel_emulator"))
+        if channel is not None:
+            summary["teams"][side]["channel"] = channel_summary(channel)
+    left = summary["teams"].get("left", {})
+    if "channel" in left:
+        # Our team's channel figures at the top level (the issue's `channel.*` keys).
+        summary["channel"] = left["channel"]
     sim = mon.status.get(keys.game_status("simulator"))
     if sim is not None:
         summary["simulator"] = {

@@ -12,6 +12,7 @@ Layout (``<team>`` is the team name, ``<unum>`` the player number)::
     apollo3d/<team>/channel/say/<unum>           coordinator -> channel emulator (or agent_io -> server)
     apollo3d/<team>/channel/hear/<unum>          channel emulator (or server via agent_io) -> agent
     apollo3d/<team>/channel/rejected/<unum>      why a say was refused
+    apollo3d/game/channel/<team>/said            a team's accepted says, for the other team's emulator
     apollo3d/<team>/team/status/<svc>            team-wide services (channel emulator, observer)
     apollo3d/<team>/team/alive/<svc>
     apollo3d/game/clock                          the server's clock and score
@@ -93,6 +94,20 @@ def agent_alive(team: str, unum: int, service: str) -> str:
     return f"{agent_root(team, unum)}/alive/{_svc(service)}"
 
 
+def agent_alive_all(team: str, service: str) -> str:
+    """The liveliness keys of one service of every agent of ``team`` (a wildcard)."""
+    return f"{ROOT}/{check_team_name(team)}/agent/*/alive/{_svc(service)}"
+
+
+def agent_unum(key: str) -> int | None:
+    """The player number in a key under ``apollo3d/<team>/agent/<unum>/...``; None for any other key."""
+    parts = key.split("/")
+    if len(parts) < 4 or parts[0] != ROOT or parts[2] != "agent" or not parts[3].isdigit():
+        return None
+    unum = int(parts[3])
+    return unum if 1 <= unum <= 99 else None
+
+
 # --- the team channel -------------------------------------------------------------
 
 
@@ -140,6 +155,16 @@ def team_alive(team: str, service: str) -> str:
 GAME_ROOT = f"{ROOT}/game"
 CLOCK = f"{GAME_ROOT}/clock"
 TRUTH = f"{GAME_ROOT}/truth"
+
+
+def channel_said(team: str) -> str:
+    """Where ``team``'s channel emulator republishes the says it accepted (``Say`` messages).
+
+    The other team's emulator delivers them to its listeners on the
+    opponents' capacity, as the real server does: one emulator per team, and
+    this game-level key is how each sees the other's traffic.
+    """
+    return f"{GAME_ROOT}/channel/{check_team_name(team)}/said"
 
 
 def game_status(service: str) -> str:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from shared import keys
 from shared.field import field_by_name
-from shared.schemas import Percept, Pose
+from shared.schemas import Percept, Pose, TeamReport
 from shared.service import Service
 
 from services.tracker.ball import TrackerInputError
@@ -40,6 +40,7 @@ class TrackerService(Service):
         self._poses: dict[int, Pose] = {}
         self._latest_pose: Pose | None = None
         self._pose_arrived = asyncio.Event()
+        self._reports: list[TeamReport] = []
 
     def _on_pose(self, pose: Pose) -> None:
         self._poses[pose.cycle] = pose
@@ -61,10 +62,27 @@ class TrackerService(Service):
                 await asyncio.wait_for(self._pose_arrived.wait(), remaining)
         return self._poses[cycle]
 
+    def _fuse_reports(self, cycle: int) -> None:
+        """Teammates' heard reports (their own position, their ball) into the tracks, aged to ``cycle``."""
+        if not self._reports or self._tracker is None:
+            return
+        reports, self._reports = self._reports, []
+        for r in reports:
+            age = r.age_s + max(0, cycle - r.cycle) * 0.02
+            used = self._tracker.on_report(
+                r.sender,
+                age,
+                self_xy=r.position,
+                self_sd_m=0.05 if r.position_confident else 0.5,
+                ball_xy=r.ball if r.sees_ball else None,
+            )
+            self.count("reports_used" if any(used.values()) else "reports_dropped")
+
     async def main(self) -> None:
         s = self.settings
         self.world_pub = self.publisher(keys.world(s.team, s.unum))
         self.subscribe(keys.pose(s.team, s.unum), Pose, self._on_pose)
+        self.subscribe(keys.reports(s.team, s.unum), TeamReport, self._reports.append)
         percepts = self.subscribe(keys.percept(s.team, s.unum), Percept, maxsize=64)
         while True:
             percept = await percepts.get()
@@ -79,5 +97,6 @@ class TrackerService(Service):
                 self.count("rejected_percepts")
                 self.errors.warning("tracker_input", "percept refused by the tracker", error=str(exc))
                 continue
+            self._fuse_reports(percept.cycle)
             self.world_pub.put(self._tracker.world(percept.cycle))
             self.count("worlds_published")

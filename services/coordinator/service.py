@@ -1,0 +1,154 @@
+"""The coordinator service: one agent's decisions on Zenoh.
+
+It also speaks for the agent on the team channel: in its own slot of the
+turn schedule it composes the 20-byte message (its pose, the ball, its
+flags) and says it on ``channel/say/<unum>``; every message heard on
+``channel/hear/<unum>`` is decoded and the teammates' reports are published
+on the agent's ``reports`` key for the tracker.
+
+For each percept of cycle k it waits for the pose and the world model of the
+same cycle (at most ``estimate_timeout_s``, then it decides on the latest it
+has), decides, and publishes the action for cycle k on the agent's ``action``
+key. Waiting for the estimates of the same cycle makes the decision depend on
+the data, not on message timing, so a seeded fast game replays the
+real-time one.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from dataclasses import dataclass
+
+from shared import keys
+from shared.field import field_by_name
+from shared.schemas import Hear, Percept, Pose, Say, WorldModel
+from shared.service import Service
+from shared.team_message import Role
+
+from services.coordinator.skeleton_behaviour import BEAM_MODES, BehaviourParams, decide, is_fallen
+from services.coordinator.team_channel import TeamChannelAgent
+
+
+@dataclass
+class CoordinatorSettings:
+    team: str = "Apollo3D"
+    unum: int = 1
+    field: str = "simspark"
+    estimate_timeout_s: float = 0.5
+    #: speak on the team channel in the agent's slot ("no-comm" profiles turn it off)
+    team_channel: bool = True
+
+
+class _Latest:
+    """Messages keyed by cycle, with a wait for a given cycle (bounded memory)."""
+
+    def __init__(self) -> None:
+        self.by_cycle: dict[int, object] = {}
+        self.latest = None
+        self.event = asyncio.Event()
+
+    def put(self, message) -> None:
+        self.by_cycle[message.cycle] = message
+        self.latest = message
+        self.event.set()
+        if len(self.by_cycle) > 64:
+            for c in sorted(self.by_cycle)[:-32]:
+                del self.by_cycle[c]
+
+    async def wait_for(self, cycle: int, deadline: float):
+        loop = asyncio.get_running_loop()
+        while cycle not in self.by_cycle:
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                return self.latest, False
+            self.event.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self.event.wait(), remaining)
+        return self.by_cycle[cycle], True
+
+
+class CoordinatorService(Service):
+    name = "coordinator"
+
+    def __init__(self, settings: CoordinatorSettings) -> None:
+        super().__init__(settings.team, settings.unum)
+        self.settings = settings
+        self.field = field_by_name(settings.field)
+        self.params = BehaviourParams()
+        self._poses = _Latest()
+        self._worlds = _Latest()
+        self._beamed = False
+        self._channel: TeamChannelAgent | None = None
+
+    def _channel_for(self, percept: Percept) -> TeamChannelAgent:
+        if self._channel is None or self._channel.agent != percept.agent:
+            self._channel = TeamChannelAgent(self.field.in_team_frame(percept.agent.side), percept.agent)
+        return self._channel
+
+    def _on_hear(self, hear: Hear) -> None:
+        if self._channel is None:
+            self.count("hears_before_first_percept")
+            return
+        report = self._channel.on_hear(hear)
+        if report is None:
+            return
+        self.count("reports_published")
+        self.reports_pub.put(report)
+
+    def _speak(self, percept: Percept, pose: Pose | None, world: WorldModel | None) -> None:
+        channel = self._channel_for(percept)
+        if not channel.schedule.may_speak(percept.agent.unum, percept.cycle):
+            return
+        ball = world.ball if world is not None else None
+        roles = [Role.GOALIE if u == 1 else Role.UNKNOWN for u in range(1, channel.schedule.players + 1)]
+        try:
+            text = channel.compose(
+                percept.cycle,
+                (pose.x, pose.y, pose.theta, pose.confidence) if pose is not None else None,
+                (ball.x, ball.y) if ball is not None else None,
+                bool(ball is not None and ball.seen),
+                is_fallen(percept, self.params),
+                roles,
+                None,
+                0.0,
+            )
+        except ValueError as exc:
+            self.count("compose_errors")
+            self.errors.warning("compose", "could not compose the team message", error=str(exc))
+            return
+        if text is not None:
+            self.say_pub.put(Say(percept.agent, percept.cycle, text))
+            self.count("says")
+
+    async def main(self) -> None:
+        s = self.settings
+        action_pub = self.publisher(keys.action(s.team, s.unum))
+        self.say_pub = self.publisher(keys.say(s.team, s.unum))
+        self.reports_pub = self.publisher(keys.reports(s.team, s.unum))
+        self.subscribe(keys.hear(s.team, s.unum), Hear, self._on_hear)
+        self.subscribe(keys.pose(s.team, s.unum), Pose, self._poses.put)
+        self.subscribe(keys.world(s.team, s.unum), WorldModel, self._worlds.put)
+        percepts = self.subscribe(keys.percept(s.team, s.unum), Percept, maxsize=64)
+        loop = asyncio.get_running_loop()
+        while True:
+            percept = await percepts.get()
+            # Only the newest percept matters: skip any backlog.
+            while len(percepts):
+                percept = percepts.get_nowait()
+                self.count("percepts_skipped")
+            deadline = loop.time() + s.estimate_timeout_s
+            pose, fresh_pose = await self._poses.wait_for(percept.cycle, deadline)
+            world, fresh_world = await self._worlds.wait_for(percept.cycle, deadline)
+            if not (fresh_pose and fresh_world):
+                self.count("stale_estimates")
+            field = self.field.in_team_frame(percept.agent.side)
+            action = decide(percept.agent, field, percept, pose, world, self.params, beamed=self._beamed)
+            if percept.play_mode in BEAM_MODES:
+                self._beamed = self._beamed or action.beam is not None
+            else:
+                self._beamed = False
+            action_pub.put(action)
+            self.count("actions_published")
+            if s.team_channel:
+                self._speak(percept, pose, world)
