@@ -78,7 +78,7 @@ class CoordinatorService(Service):
         self.params = BehaviourParams()
         self._poses = _Latest()
         self._worlds = _Latest()
-        self._beamed = False
+        self._last_beam_cycle: int | None = None
         self._channel: TeamChannelAgent | None = None
 
     def _channel_for(self, percept: Percept) -> TeamChannelAgent:
@@ -143,11 +143,15 @@ class CoordinatorService(Service):
             if not (fresh_pose and fresh_world):
                 self.count("stale_estimates")
             field = self.field.in_team_frame(percept.agent.side)
-            action = decide(percept.agent, field, percept, pose, world, self.params, beamed=self._beamed)
-            if percept.play_mode in BEAM_MODES:
-                self._beamed = self._beamed or action.beam is not None
-            else:
-                self._beamed = False
+            settled = (
+                self._last_beam_cycle is not None
+                and percept.cycle - self._last_beam_cycle < self.params.beam_settle_cycles
+            )
+            action = decide(percept.agent, field, percept, pose, world, self.params, beamed=settled)
+            if percept.play_mode not in BEAM_MODES:
+                self._last_beam_cycle = None
+            elif action.beam is not None:
+                self._last_beam_cycle = percept.cycle
             action_pub.put(action)
             self.count("actions_published")
             if s.team_channel:

@@ -40,6 +40,10 @@ class BehaviourParams:
     scan_period_s: float = 4.0
     #: fallen when the torso tilts more than this (rad)
     fallen_tilt: float = 1.0
+    #: beam again when the pose estimate is farther than this from the kick-off spot (m)
+    beam_tolerance: float = 0.3
+    #: cycles to wait after a beam before judging whether it worked
+    beam_settle_cycles: int = 25
 
 
 def kickoff_position(field: FieldModel, unum: int, players: int) -> tuple[float, float, float]:
@@ -98,15 +102,22 @@ def decide(
     params: BehaviourParams | None = None,
     beamed: bool = False,
 ) -> Action:
-    """The action for this cycle from the agent's own percept, pose and world model."""
+    """The action for this cycle from the agent's own percept, pose and world model.
+
+    ``beamed``: a beam was sent recently and may still be taking effect. Before
+    kick-off the agent beams whenever its pose estimate says it is not at its
+    kick-off spot (a beam can be lost, e.g. answered after its cycle).
+    """
     p = params or BehaviourParams()
     t = percept.server_time_s
     # A slow sinusoidal head scan keeps landmarks and the ball coming into view.
     pan = p.scan_amplitude * math.sin(2 * math.pi * t / p.scan_period_s)
     head = (pan, -0.3)
     if percept.play_mode in BEAM_MODES:
-        if not beamed:
-            return Action(agent, percept.cycle, beam=kickoff_position(field, agent.unum, field.players_per_team), head=head)
+        spot = kickoff_position(field, agent.unum, field.players_per_team)
+        away = pose is None or math.hypot(pose.x - spot[0], pose.y - spot[1]) > p.beam_tolerance
+        if away and not beamed:
+            return Action(agent, percept.cycle, beam=spot, walk=(0.0, 0.0, 0.0), head=head)
         return Action(agent, percept.cycle, walk=(0.0, 0.0, 0.0), head=head)
     if is_fallen(percept, p):
         return Action(agent, percept.cycle, get_up=True, walk=(0.0, 0.0, 0.0), head=(0.0, 0.0))

@@ -62,6 +62,9 @@ class TrackerService(Service):
                 await asyncio.wait_for(self._pose_arrived.wait(), remaining)
         return self._poses[cycle]
 
+    def _on_report(self, report: TeamReport) -> None:
+        self._reports.append(report)
+
     def _fuse_reports(self, cycle: int) -> None:
         """Teammates' heard reports (their own position, their ball) into the tracks, aged to ``cycle``."""
         if not self._reports or self._tracker is None:
@@ -82,7 +85,7 @@ class TrackerService(Service):
         s = self.settings
         self.world_pub = self.publisher(keys.world(s.team, s.unum))
         self.subscribe(keys.pose(s.team, s.unum), Pose, self._on_pose)
-        self.subscribe(keys.reports(s.team, s.unum), TeamReport, self._reports.append)
+        self.subscribe(keys.reports(s.team, s.unum), TeamReport, self._on_report)
         percepts = self.subscribe(keys.percept(s.team, s.unum), Percept, maxsize=64)
         while True:
             percept = await percepts.get()
