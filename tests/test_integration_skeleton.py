@@ -228,14 +228,15 @@ def test_ctrl_c_stops_a_game_and_leaves_no_process(tmp_path):
     """SIGINT to `apollo3d game` stops the router, server and every service: nothing is left."""
     run_dir = tmp_path / "game"
     proc = subprocess.Popen(
-        cli("game", "--seconds", "600", "--fast", "--players", "2", "--run-dir", str(run_dir)),
+        cli("game", "--seconds", "600", "--fast", "--players", "2", "--layout", "process-per-service",
+            "--run-dir", str(run_dir)),
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
     )
     try:
         deadline = time.monotonic() + 120
         marker = str(run_dir.resolve())
-        # 1 router + 1 server + 2 teams x 2 players x 4 services
-        while len(processes_with_env("APOLLO3D_RUN_DIR", marker)) < 18:
+        # 1 router + 1 server + 2 channel emulators + 2 teams x 2 players x 4 services
+        while len(processes_with_env("APOLLO3D_RUN_DIR", marker)) < 20:
             assert proc.poll() is None, proc.stdout.read().decode()
             assert time.monotonic() < deadline, "the game's processes did not start"
             time.sleep(0.2)
@@ -249,3 +250,77 @@ def test_ctrl_c_stops_a_game_and_leaves_no_process(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+async def test_agent_io_carries_the_team_channel_on_a_real_server(tmp_path, router, zenoh_session):
+    """With server_channel on, a Say goes to the server as (say ...) with that cycle's answer,
+    a (hear ...) from the server comes back as Hear on the agent's hear key, and a say the
+    server would mangle is refused with its reason."""
+    from shared.framing import read_frame
+    from shared.schemas import Action, AgentId, Hear, Say, SayRejected
+
+    answers: list[bytes] = []
+    perception_sent = asyncio.Event()
+    release = asyncio.Event()
+
+    async def handle(reader, writer):
+        try:
+            await read_frame(reader)  # scene
+            writer.write(frame(b"(time (now 0.98))"))
+            await writer.drain()
+            await read_frame(reader)  # syn after scene
+            await read_frame(reader)  # init
+            await release.wait()
+            writer.write(frame(b"(time (now 1.00))(GS (unum 3) (team left) (t 0.00) (pm PlayOn))"))
+            await writer.drain()
+            perception_sent.set()
+            while True:
+                data = await read_frame(reader)
+                if data is None:
+                    return
+                answers.append(data)
+                if b"(say " in data:
+                    writer.write(frame(
+                        b"(time (now 1.02))(GS (t 0.02) (pm PlayOn))"
+                        b"(hear Apollo3D 0.02 self A3hello)(hear Apollo3D 0.02 -30.50 A3other)"
+                    ))
+                    await writer.drain()
+        except (ConnectionError, asyncio.IncompleteReadError):
+            pass
+
+    server = await asyncio.start_server(handle, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    hears = Collector(zenoh_session, keys.hear("Apollo3D", 3), Hear)
+    rejected = Collector(zenoh_session, keys.rejected("Apollo3D", 3), SayRejected)
+    alive = Collector(zenoh_session, keys.agent_alive("Apollo3D", 3, "agent_io"), liveliness=True)
+    proc = spawn(
+        cli("service", "agent_io", "--router", router, "--team", "Apollo3D", "--unum", "3",
+            "--set", f'server="simspark://127.0.0.1:{port}"', "--set", "server_channel=true",
+            "--set", "decision_timeout_s=2.0"),
+        tmp_path / "agent_io.log",
+    )
+    try:
+        await wait_until(lambda: alive.items, 30, "agent_io up")
+        await asyncio.sleep(0.3)  # let its subscriptions reach the router
+        me = AgentId("Apollo3D", 3, "left")
+        say_pub = zenoh_session.declare_publisher(keys.say("Apollo3D", 3))
+        act_pub = zenoh_session.declare_publisher(keys.action("Apollo3D", 3))
+        say_pub.put(Say(me, 50, 'bad"quote').encode())
+        say_pub.put(Say(me, 50, "A3hello").encode())
+        await asyncio.sleep(0.3)
+        release.set()
+        await wait_until(perception_sent.is_set, 10, "first perception")
+        act_pub.put(Action(me, 50, walk=(0.1, 0.0, 0.0)).encode())
+        await wait_until(lambda: len(hears.items) >= 2, 20, "two hears")
+        said = [a for a in answers if b"(say " in a]
+        assert said and b"(say A3hello)" in said[0] and said[0].endswith(b"(syn)")
+        got = sorted((h.is_self, h.direction_deg, h.message) for _, h in hears.items)
+        assert got == [(False, -30.5, "A3other"), (True, None, "A3hello")]
+        assert [r.reason for _, r in rejected.items] == ["double_quote"]
+        say_pub.undeclare()
+        act_pub.undeclare()
+    finally:
+        stop(proc)
+        server.close()
+        for c in (hears, rejected, alive):
+            c.close()

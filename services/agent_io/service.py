@@ -8,6 +8,15 @@ coordinator's decision *for that perception's cycle* has arrived (or
 real-time one. Actions carry the cycle they answer; one that arrives after its
 cycle was answered is counted in ``late_actions`` and dropped.
 
+Team channel: with ``server_channel`` on (a real server carries say/hear),
+it subscribes to the agent's ``channel/say`` key, sends the message as
+``(say ...)`` with the answer of that cycle, and publishes every ``(hear
+...)`` the server delivers as a :class:`~shared.schemas.Hear` on the agent's
+``channel/hear`` key, so the coordinator's interface is the same as with the
+channel emulator. The say is checked against the server's rules first: a say
+the server would drop or mangle is refused with a ``SayRejected`` on the
+agent's ``channel/rejected`` key (a ``"`` would even swallow the ``(syn)``).
+
 Bad input never stops it: an oversized length prefix or a stream ending
 mid-frame closes the connection cleanly (counted in ``bad_frames``) and it
 reconnects with backoff; an unparsable perception is counted in
@@ -26,11 +35,12 @@ from urllib.parse import urlparse
 from shared import keys
 from shared.framing import FrameError, read_frame, write_frame
 from shared.robots import NAO
-from shared.schemas import Action, AgentId, Percept
+from shared.schemas import Action, AgentId, Hear, Percept, Say, SayRejected
 from shared.service import Service
 from shared.sexpr import effector
 
 from services.agent_io.simspark_percept import PerceptionError, parse_perception
+from services.channel_emulator.rules import check_say
 
 
 @dataclass
@@ -50,6 +60,8 @@ class AgentIOSettings:
     reconnect_initial_s: float = 0.2
     reconnect_max_s: float = 5.0
     max_frame_bytes: int = 1 << 20
+    #: the server carries say/hear (rcssserver3d); off for the embedded server (the emulator does)
+    server_channel: bool = False
 
     def __post_init__(self) -> None:
         keys.check_team_name(self.team)
@@ -105,11 +117,16 @@ class AgentIOService(Service):
         self._actions: dict[int, Action] = {}
         self._action_arrived = asyncio.Event()
         self._answered_cycle = -1
+        self._says: dict[int, str] = {}
 
     async def main(self) -> None:
         s = self.settings
         self.percept_pub = self.publisher(keys.percept(s.team, s.unum))
         self.subscribe(keys.action(s.team, s.unum), Action, self._on_action)
+        if s.server_channel:
+            self.hear_pub = self.publisher(keys.hear(s.team, s.unum))
+            self.rejected_pub = self.publisher(keys.rejected(s.team, s.unum))
+            self.subscribe(keys.say(s.team, s.unum), Say, self._on_say)
         backoff = s.reconnect_initial_s
         _, host, port = parse_server_url(s.server)
         while True:
@@ -167,6 +184,8 @@ class AgentIOService(Service):
                 continue
             self.percept_pub.put(percept)
             self.count("percepts_published")
+            if s.server_channel and percept.heard:
+                self._publish_heard(percept)
             await self._answer(writer, percept.cycle)
 
     def _parse(self, data: bytes) -> Percept | None:
@@ -204,11 +223,47 @@ class AgentIOService(Service):
             del self._actions[old]
             self.count("late_actions")
         parts = action_effectors(action) if action is not None else []
+        say = self._says.pop(cycle, None)
+        for old in [c for c in self._says if c < cycle]:
+            del self._says[old]
+            self.count("late_says")
+        if say is not None:
+            parts.append(f"(say {say})")
+            self.count("says_sent")
         if s.sync:
             parts.append("(syn)")
         if parts:
             write_frame(writer, "".join(parts).encode("ascii"))
             await writer.drain()
+
+    def _on_say(self, say: Say) -> None:
+        verdict = check_say(say.message)
+        if verdict.reason is not None:
+            # The real server would drop or cut it: refuse it here, with the reason, as the emulator does.
+            reason = str(verdict.reason)
+            self.count(f"says_rejected_{reason}")
+            self.rejected_pub.put(SayRejected(self.agent, say.cycle, say.message, reason))
+            return
+        if say.cycle <= self._answered_cycle:
+            self.count("late_says")
+            self.rejected_pub.put(SayRejected(self.agent, say.cycle, say.message, "late"))
+            return
+        self._says[say.cycle] = say.message
+
+    def _publish_heard(self, percept: Percept) -> None:
+        for h in percept.heard:
+            self.hear_pub.put(
+                Hear(
+                    listener=percept.agent,
+                    cycle=percept.cycle,
+                    team=h.team,
+                    game_time_s=h.game_time_s,
+                    is_self=h.is_self,
+                    direction_deg=h.direction_deg,
+                    message=h.message,
+                )
+            )
+            self.count("hears_published")
 
     def _on_action(self, action: Action) -> None:
         if action.agent.unum != self.settings.unum or action.agent.team != self.settings.team:
