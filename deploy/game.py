@@ -31,7 +31,9 @@ from typing import Any
 from shared import keys
 from shared.config import ConfigError, ZenohSettings, zenoh_config
 from shared.framing import frame
-from shared.schemas import GameClock, SchemaError, ServiceStatus, decode
+from shared.schemas import EstimateLog, GameClock, GroundTruth, SchemaError, ServiceStatus, decode
+
+from deploy.evaluation import GameEvaluator
 
 from deploy.registry import AGENT_SERVICES
 from deploy.supervisor import ProcessSpec, Supervisor
@@ -114,6 +116,7 @@ class GameMonitor:
         self.status: dict[str, ServiceStatus] = {}
         self.bad_payloads = 0
         self.token_drops = 0
+        self.evaluator = GameEvaluator()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._subs: list[Any] = []
 
@@ -133,6 +136,9 @@ class GameMonitor:
         self._subs.append(session.liveliness().declare_subscriber(keys.ALL_ALIVE, bridge(self._on_alive), history=True))
         self._subs.append(session.declare_subscriber(keys.CLOCK, bridge(self._on_clock)))
         self._subs.append(session.declare_subscriber(keys.ALL_STATUS, bridge(self._on_status)))
+        # The deploy is an evaluation tool: it may read the truth, the agents never do.
+        self._subs.append(session.declare_subscriber(keys.TRUTH, bridge(self._on_truth)))
+        self._subs.append(session.declare_subscriber(keys.ALL_EVAL, bridge(self._on_eval)))
 
     def _on_alive(self, key: str, kind, _payload: bytes) -> None:
         import zenoh
@@ -146,6 +152,18 @@ class GameMonitor:
     def _on_clock(self, _key: str, _kind, payload: bytes) -> None:
         try:
             self.clock = decode(payload, GameClock)
+        except SchemaError:
+            self.bad_payloads += 1
+
+    def _on_truth(self, _key: str, _kind, payload: bytes) -> None:
+        try:
+            self.evaluator.on_truth(decode(payload, GroundTruth))
+        except SchemaError:
+            self.bad_payloads += 1
+
+    def _on_eval(self, _key: str, _kind, payload: bytes) -> None:
+        try:
+            self.evaluator.on_log(decode(payload, EstimateLog))
         except SchemaError:
             self.bad_payloads += 1
 
@@ -359,6 +377,8 @@ def build_summary(
     if "channel" in left:
         # Our team's channel figures at the top level (the issue's `channel.*` keys).
         summary["channel"] = left["channel"]
+    summary.update(mon.evaluator.summary())
+    summary["bad_payloads"] = mon.bad_payloads
     sim = mon.status.get(keys.game_status("simulator"))
     if sim is not None:
         summary["simulator"] = {

@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import signal
 
 from shared.config import ZenohSettings, zenoh_config
@@ -29,9 +30,15 @@ async def run_router(listen: list[str] | None, connect: list[str] | None = None)
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
     session = zenoh.open(zenoh_config(settings))
+    parent = os.environ.get("APOLLO3D_PARENT_PID", "")
     try:
         log.info("router up", extra={"fields": {"listen": settings.listen, "connect": settings.connect}})
-        await stop.wait()
+        while not stop.is_set():
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), 0.5)
+            if parent.isdigit() and os.getppid() != int(parent):
+                log.warning("the supervising process is gone; stopping")
+                break
     finally:
         session.close()
         log.info("router stopped")

@@ -82,7 +82,13 @@ class Supervisor:
         logfile = open(self.log_dir / f"{spec.name}.log", "ab")
         try:
             # Every child carries the run directory, so tools (and tests) can find a game's processes.
-            env = {**os.environ, "APOLLO3D_RUN_DIR": str(self.run_dir.resolve()), **spec.env}
+            env = {
+                **os.environ,
+                "APOLLO3D_RUN_DIR": str(self.run_dir.resolve()),
+                # A child stops by itself when this supervisor dies, even by SIGKILL (no orphans).
+                "APOLLO3D_PARENT_PID": str(os.getpid()),
+                **spec.env,
+            }
             child.process = await asyncio.create_subprocess_exec(
                 *spec.argv,
                 stdin=asyncio.subprocess.DEVNULL,

@@ -7,6 +7,7 @@ Layout (``<team>`` is the team name, ``<unum>`` the player number)::
     apollo3d/<team>/agent/<unum>/world           tracker     -> coordinator
     apollo3d/<team>/agent/<unum>/action          coordinator -> agent_io
     apollo3d/<team>/agent/<unum>/reports         decoded teammate messages -> tracker, coordinator
+    apollo3d/<team>/agent/<unum>/eval/<what>     batched estimates for evaluation tools
     apollo3d/<team>/agent/<unum>/status/<svc>    a service's counters
     apollo3d/<team>/agent/<unum>/alive/<svc>     a service's liveliness token
     apollo3d/<team>/channel/say/<unum>           coordinator -> channel emulator (or agent_io -> server)
@@ -84,6 +85,14 @@ def action(team: str, unum: int) -> str:
 
 def reports(team: str, unum: int) -> str:
     return f"{agent_root(team, unum)}/reports"
+
+
+def eval_log(team: str, unum: int, what: str) -> str:
+    """Batched estimates (``pose``, ``ball``) of one agent, for evaluation tools."""
+    return f"{agent_root(team, unum)}/eval/{_svc(what)}"
+
+
+ALL_EVAL = f"{ROOT}/*/agent/*/eval/*"
 
 
 def agent_status(team: str, unum: int, service: str) -> str:

@@ -46,6 +46,7 @@ __all__ = [
     "Hear",
     "SayRejected",
     "TeamReport",
+    "EstimateLog",
     "AgentTruth",
     "GroundTruth",
     "GameClock",
@@ -340,6 +341,23 @@ class TeamReport(Message):
     vote_hero: Optional[int] = None
     vote_weight: float = 0.0
     slot_counter: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class EstimateLog(Message):
+    """A batch of one agent's recent estimates, for evaluation tools (not for decisions).
+
+    ``what`` is ``"pose"`` (values: x m, y m, theta rad, confidence) or
+    ``"ball"`` (values: x m, y m, vx m/s, vy m/s, seen 1/0), in the agent's
+    team frame, one row per cycle of ``cycles``. Batching keeps evaluation
+    from doubling the traffic of a game.
+    """
+
+    KIND: ClassVar[str] = "estimate_log"
+    agent: AgentId
+    what: str
+    cycles: list[int] = field(default_factory=list)
+    values: list[tuple[float, ...]] = field(default_factory=list)
 
 
 # --- game level ---------------------------------------------------------------

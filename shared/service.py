@@ -424,13 +424,24 @@ async def run_services(
             await stop.wait()
             raise _StopRequested()
 
+        async def watch_parent(parent: int) -> None:
+            # A supervised process whose deploy died (even by SIGKILL) is re-parented: stop.
+            while os.getppid() == parent:
+                await asyncio.sleep(0.5)
+            logging.getLogger("service").warning("the supervising process is gone; stopping")
+            stop.set()
+
         try:
             async with asyncio.TaskGroup() as tg:
                 watcher = tg.create_task(watch_stop())
+                parent = os.environ.get("APOLLO3D_PARENT_PID", "")
+                parent_watch = tg.create_task(watch_parent(int(parent))) if parent.isdigit() else None
                 bus = LocalBus(loop)
                 runs = [tg.create_task(s._run(session, bus), name=s.instance) for s in services]
                 await asyncio.gather(*runs)
                 watcher.cancel()
+                if parent_watch is not None:
+                    parent_watch.cancel()
         except* _StopRequested:
             pass
     finally:

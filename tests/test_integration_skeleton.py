@@ -8,6 +8,7 @@ timings.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import os
@@ -249,7 +250,37 @@ def test_ctrl_c_stops_a_game_and_leaves_no_process(tmp_path):
         assert summary["interrupted"] is True
     finally:
         if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+            os.kill(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_services_stop_when_their_deploy_is_killed(tmp_path):
+    """SIGKILL to the deploy itself (no cleanup possible): its children notice and stop (no orphans)."""
+    run_dir = tmp_path / "game"
+    proc = subprocess.Popen(
+        cli("game", "--seconds", "600", "--fast", "--players", "1", "--run-dir", str(run_dir)),
+        cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )
+    marker = str(run_dir.resolve())
+    try:
+        deadline = time.monotonic() + 120
+        # 1 router + 1 server + 2 channel emulators + 2 agents
+        while len(processes_with_env("APOLLO3D_RUN_DIR", marker)) < 6:
+            assert proc.poll() is None and time.monotonic() < deadline, "the game did not start"
+            time.sleep(0.2)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        deadline = time.monotonic() + 30
+        while processes_with_env("APOLLO3D_RUN_DIR", marker):
+            assert time.monotonic() < deadline, "orphans left behind"
+            time.sleep(0.2)
+    finally:
+        for pid in processes_with_env("APOLLO3D_RUN_DIR", marker):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
 
 
 async def test_agent_io_carries_the_team_channel_on_a_real_server(tmp_path, router, zenoh_session):

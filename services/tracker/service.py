@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from shared import keys
 from shared.field import field_by_name
 from shared.schemas import Percept, Pose, TeamReport
+from shared.estimate_log import EstimateBatcher
 from shared.service import Service
 
 from services.tracker.ball import TrackerInputError
@@ -84,6 +85,8 @@ class TrackerService(Service):
     async def main(self) -> None:
         s = self.settings
         self.world_pub = self.publisher(keys.world(s.team, s.unum))
+        eval_pub = self.publisher(keys.eval_log(s.team, s.unum, "ball"))
+        batch = EstimateBatcher("ball")
         self.subscribe(keys.pose(s.team, s.unum), Pose, self._on_pose)
         self.subscribe(keys.reports(s.team, s.unum), TeamReport, self._on_report)
         percepts = self.subscribe(keys.percept(s.team, s.unum), Percept, maxsize=64)
@@ -101,5 +104,11 @@ class TrackerService(Service):
                 self.errors.warning("tracker_input", "percept refused by the tracker", error=str(exc))
                 continue
             self._fuse_reports(percept.cycle)
-            self.world_pub.put(self._tracker.world(percept.cycle))
+            world = self._tracker.world(percept.cycle)
+            self.world_pub.put(world)
             self.count("worlds_published")
+            if world.ball is not None:
+                b = world.ball
+                log = batch.add(percept.agent, percept.cycle, (b.x, b.y, b.vx, b.vy, 1.0 if b.seen else 0.0))
+                if log is not None:
+                    eval_pub.put(log)
