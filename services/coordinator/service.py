@@ -16,11 +16,10 @@ real-time one.
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 from dataclasses import dataclass
 
 from shared import keys
+from shared.cycle_sync import ByCycle
 from shared.field import field_by_name
 from shared.schemas import Hear, Percept, Pose, Say, WorldModel
 from shared.service import Service
@@ -40,34 +39,6 @@ class CoordinatorSettings:
     team_channel: bool = True
 
 
-class _Latest:
-    """Messages keyed by cycle, with a wait for a given cycle (bounded memory)."""
-
-    def __init__(self) -> None:
-        self.by_cycle: dict[int, object] = {}
-        self.latest = None
-        self.event = asyncio.Event()
-
-    def put(self, message) -> None:
-        self.by_cycle[message.cycle] = message
-        self.latest = message
-        self.event.set()
-        if len(self.by_cycle) > 64:
-            for c in sorted(self.by_cycle)[:-32]:
-                del self.by_cycle[c]
-
-    async def wait_for(self, cycle: int, deadline: float):
-        loop = asyncio.get_running_loop()
-        while cycle not in self.by_cycle:
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                return self.latest, False
-            self.event.clear()
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self.event.wait(), remaining)
-        return self.by_cycle[cycle], True
-
-
 class CoordinatorService(Service):
     name = "coordinator"
 
@@ -76,8 +47,8 @@ class CoordinatorService(Service):
         self.settings = settings
         self.field = field_by_name(settings.field)
         self.params = BehaviourParams()
-        self._poses = _Latest()
-        self._worlds = _Latest()
+        self._poses: ByCycle[Pose] = ByCycle()
+        self._worlds: ByCycle[WorldModel] = ByCycle()
         self._last_beam_cycle: int | None = None
         self._channel: TeamChannelAgent | None = None
 
@@ -130,16 +101,14 @@ class CoordinatorService(Service):
         self.subscribe(keys.pose(s.team, s.unum), Pose, self._poses.put)
         self.subscribe(keys.world(s.team, s.unum), WorldModel, self._worlds.put)
         percepts = self.subscribe(keys.percept(s.team, s.unum), Percept, maxsize=64)
-        loop = asyncio.get_running_loop()
         while True:
             percept = await percepts.get()
             # Only the newest percept matters: skip any backlog.
             while len(percepts):
                 percept = percepts.get_nowait()
                 self.count("percepts_skipped")
-            deadline = loop.time() + s.estimate_timeout_s
-            pose, fresh_pose = await self._poses.wait_for(percept.cycle, deadline)
-            world, fresh_world = await self._worlds.wait_for(percept.cycle, deadline)
+            pose, fresh_pose = await self._poses.wait_for(percept.cycle, s.estimate_timeout_s)
+            world, fresh_world = await self._worlds.wait_for(percept.cycle, s.estimate_timeout_s)
             if not (fresh_pose and fresh_world):
                 self.count("stale_estimates")
             field = self.field.in_team_frame(percept.agent.side)

@@ -51,6 +51,7 @@ import numpy as np
 from services.simulator.world import SIDES, AgentState, BallState, UnknownAgentError, World
 from shared.field import FieldModel
 from shared.geometry import camera_in_body, rot_z, torso_rotation
+from shared.vision_model import SIMSPARK_VISION
 from shared.robots import NAO, RobotModel
 from shared.schemas import LandmarkSeen, LineSeen, PlayerSeen, Vision
 
@@ -72,19 +73,19 @@ class VisionParams:
     """The perceptor's settings (rcssserver3d 0.7.x defaults for the Nao)."""
 
     #: cycles between two vision frames (0.06 s at 0.02 s a cycle)
-    period_cycles: int = 3
+    period_cycles: int = SIMSPARK_VISION.period_cycles
     #: full horizontal and vertical view angles (degrees)
-    fov_h_deg: float = 120.0
-    fov_v_deg: float = 120.0
+    fov_h_deg: float = SIMSPARK_VISION.fov_h_deg
+    fov_v_deg: float = SIMSPARK_VISION.fov_v_deg
     #: distance noise standard deviation, relative to the distance
-    distance_sigma_rel: float = 0.0965 / 100.0
+    distance_sigma_rel: float = SIMSPARK_VISION.distance_sd_fraction
     #: horizontal / vertical angle noise standard deviations (degrees)
-    h_sigma_deg: float = 0.1480
-    v_sigma_deg: float = 0.1225
+    h_sigma_deg: float = SIMSPARK_VISION.azimuth_sd_deg
+    v_sigma_deg: float = SIMSPARK_VISION.elevation_sd_deg
     #: calibration error bound per axis (m)
-    calibration_max_m: float = 0.005
+    calibration_max_m: float = SIMSPARK_VISION.calibration_half_range_m
     #: objects this near (m) or nearer are not reported
-    min_distance_m: float = 0.1
+    min_distance_m: float = SIMSPARK_VISION.min_distance_m
     #: decimals printed in the See expression
     decimals: int = 2
     #: noise and calibration error on (as the server's default)

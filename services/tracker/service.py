@@ -8,11 +8,10 @@ result does not depend on message timing.
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 from dataclasses import dataclass
 
 from shared import keys
+from shared.cycle_sync import ByCycle
 from shared.field import field_by_name
 from shared.schemas import Percept, Pose, TeamReport
 from shared.estimate_log import EstimateBatcher
@@ -38,30 +37,14 @@ class TrackerService(Service):
         self.settings = settings
         self.field = field_by_name(settings.field)
         self._tracker: WorldTracker | None = None
-        self._poses: dict[int, Pose] = {}
-        self._latest_pose: Pose | None = None
-        self._pose_arrived = asyncio.Event()
+        self._poses: ByCycle[Pose] = ByCycle()
         self._reports: list[TeamReport] = []
 
-    def _on_pose(self, pose: Pose) -> None:
-        self._poses[pose.cycle] = pose
-        self._latest_pose = pose
-        self._pose_arrived.set()
-        if len(self._poses) > 64:
-            for c in sorted(self._poses)[:-32]:
-                del self._poses[c]
-
     async def _pose_for(self, cycle: int) -> Pose | None:
-        deadline = asyncio.get_running_loop().time() + self.settings.pose_timeout_s
-        while cycle not in self._poses:
-            remaining = deadline - asyncio.get_running_loop().time()
-            if remaining <= 0:
-                self.count("pose_timeouts")
-                return self._latest_pose
-            self._pose_arrived.clear()
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._pose_arrived.wait(), remaining)
-        return self._poses[cycle]
+        pose, fresh = await self._poses.wait_for(cycle, self.settings.pose_timeout_s)
+        if not fresh:
+            self.count("pose_timeouts")
+        return pose
 
     def _on_report(self, report: TeamReport) -> None:
         self._reports.append(report)
@@ -87,7 +70,7 @@ class TrackerService(Service):
         self.world_pub = self.publisher(keys.world(s.team, s.unum))
         eval_pub = self.publisher(keys.eval_log(s.team, s.unum, "ball"))
         batch = EstimateBatcher("ball")
-        self.subscribe(keys.pose(s.team, s.unum), Pose, self._on_pose)
+        self.subscribe(keys.pose(s.team, s.unum), Pose, self._poses.put)
         self.subscribe(keys.reports(s.team, s.unum), TeamReport, self._on_report)
         percepts = self.subscribe(keys.percept(s.team, s.unum), Percept, maxsize=64)
         while True:

@@ -41,6 +41,7 @@ import numpy as np
 
 from shared.field import FieldModel
 from shared.geometry import body_to_field, camera_from_joints, camera_to_body
+from shared.vision_model import SIMSPARK_VISION
 from shared.robots import NAO, RobotModel
 from shared.schemas import AgentId, BallEstimate, Percept, Pose, WorldModel
 from services.tracker.ball import BallFilter, BallTracker, BallTrackerParams, TrackerInputError
@@ -70,12 +71,12 @@ class VisionNoise:
     ``angle_resolution_rad`` (0.01 deg) add ``step^2 / 12`` each.
     """
 
-    distance_sd_fraction: float = 0.000965
-    azimuth_sd_rad: float = math.radians(0.1480)
-    elevation_sd_rad: float = math.radians(0.1225)
-    calibration_half_range_m: float = 0.005
-    distance_resolution_m: float = 0.01
-    angle_resolution_rad: float = math.radians(0.01)
+    distance_sd_fraction: float = SIMSPARK_VISION.distance_sd_fraction
+    azimuth_sd_rad: float = math.radians(SIMSPARK_VISION.azimuth_sd_deg)
+    elevation_sd_rad: float = math.radians(SIMSPARK_VISION.elevation_sd_deg)
+    calibration_half_range_m: float = SIMSPARK_VISION.calibration_half_range_m
+    distance_resolution_m: float = SIMSPARK_VISION.distance_resolution_m
+    angle_resolution_rad: float = math.radians(SIMSPARK_VISION.angle_resolution_deg)
 
     def polar_variances(self, distance: np.ndarray) -> np.ndarray:
         """(N, 3) variances of (d, az, el) for observations at ``distance`` (N,) metres."""
