@@ -8,6 +8,7 @@ frames the estimate is the motion-updated one) on the agent's ``pose`` key.
 
 from __future__ import annotations
 
+import asyncio
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +19,7 @@ from shared.schemas import Action, Percept, Pose
 from shared.estimate_log import EstimateBatcher
 from shared.service import Service
 
+from services.localizer.observation import field_geometry
 from services.localizer.particle_filter import Localizer, LocalizerParams
 
 
@@ -56,6 +58,9 @@ class LocalizerService(Service):
         batch = EstimateBatcher("pose")
         self.subscribe(keys.action(s.team, s.unum), Action, self._on_action)
         percepts = self.subscribe(keys.percept(s.team, s.unum), Percept, maxsize=64)
+        # Build the line distance map (0.5-2.5 s here) before the first percept, in a thread,
+        # so the first cycles are not answered late.
+        await asyncio.to_thread(field_geometry, self.field)
         while True:
             percept = await percepts.get()
             est = self._filter_for(percept.agent.side).update(percept)

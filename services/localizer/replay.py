@@ -1,0 +1,170 @@
+"""Offline replay: run the localizer over recorded perceptions (``apollo3d replay localization``).
+
+Input: JSON Lines in the format of ``tests/fixtures/simspark/`` (one object
+per perception of one agent). Only three keys are read:
+
+* ``agent``: ``{"team": str, "unum": int, "side": "left"|"right"}``,
+* ``raw``: the perception as the server sent it (S-expressions, text),
+* ``beam`` (optional): the agent was beamed before this perception, to
+  ``[x, y, rot_deg]`` of its team frame (the arguments of SimSpark's
+  ``(beam x y rot)``), or ``{"x": m, "y": m, "theta_deg": deg}``.
+
+Every other key (``truth``, ``setup``, ...) is ignored, so the evaluation
+cannot leak into the estimate. Each agent ``(team, unum)`` gets its own
+:class:`~services.localizer.particle_filter.Localizer`, seeded from its
+identity so that a replay is reproducible. Output, one object per input
+record, in order::
+
+    {"i": line index (0-based), "x": m, "y": m, "theta_deg": deg, "confidence": 0..1}
+
+in the agent's own team frame: the body's position on the ground and the
+torso's heading (counter-clockwise from +x, in (-180, 180]).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import zlib
+from typing import Callable, Iterator, Optional, Sequence
+
+from shared.field import SIMSPARK_FIELD, FieldModel
+from shared.schemas import AgentId, Percept, SchemaError
+from services.localizer.particle_filter import Localizer, LocalizerParams
+
+__all__ = ["ReplayError", "replay_localization", "main"]
+
+SERVERS = ("simspark", "mujoco")
+
+
+class ReplayError(ValueError):
+    """A record that cannot be replayed; the message names its line (1-based)."""
+
+
+def _simspark_parser() -> Callable[[bytes, AgentId], Percept]:
+    from services.agent_io.simspark_percept import PerceptionError, parse_perception
+
+    def parse(raw: bytes, agent: AgentId) -> Percept:
+        try:
+            return parse_perception(raw, agent).percept
+        except PerceptionError as exc:
+            raise ReplayError(f"bad perception: {exc}") from None
+
+    return parse
+
+
+def _server_setup(server: str) -> tuple[FieldModel, Callable[[bytes, AgentId], Percept]]:
+    if server == "simspark":
+        return SIMSPARK_FIELD, _simspark_parser()
+    if server == "mujoco":
+        raise ReplayError("replaying rcssservermj recordings is not supported yet (no perception parser for it)")
+    raise ReplayError(f"unknown server {server!r}; known: {', '.join(SERVERS)}")
+
+
+def _agent(value: object) -> AgentId:
+    if not isinstance(value, dict):
+        raise ReplayError(f"'agent' must be an object, got {type(value).__name__}")
+    try:
+        return AgentId(team=str(value["team"]), unum=int(value["unum"]), side=str(value.get("side", "left")))
+    except KeyError as exc:
+        raise ReplayError(f"'agent' lacks {exc.args[0]!r}") from None
+    except (SchemaError, TypeError, ValueError) as exc:
+        raise ReplayError(f"bad 'agent': {exc}") from None
+
+
+def _beam(value: object) -> tuple[float, float, float]:
+    """``beam`` -> (x m, y m, theta rad)."""
+    try:
+        if isinstance(value, dict):
+            deg = value["theta_deg"] if "theta_deg" in value else value["rot_deg"]
+            x, y, deg = float(value["x"]), float(value["y"]), float(deg)
+        else:
+            x, y, deg = (float(v) for v in value)  # type: ignore[union-attr]
+    except (KeyError, TypeError, ValueError):
+        raise ReplayError(f"'beam' must be [x, y, rot_deg] or {{x, y, theta_deg}}, got {value!r}") from None
+    if not all(math.isfinite(v) for v in (x, y, deg)):
+        raise ReplayError(f"'beam' must be finite, got {value!r}")
+    return x, y, math.radians(deg)
+
+
+def replay_localization(
+    path: str, server: str = "simspark", params: Optional[LocalizerParams] = None
+) -> Iterator[dict]:
+    """Localize every record of the JSONL file ``path``; yields one result per record, in order.
+
+    Blank lines are skipped (they are not records; ``i`` still counts file
+    lines). Raises :class:`ReplayError` naming the line for a record that is
+    not JSON, lacks ``agent`` or ``raw``, or whose perception does not parse.
+    """
+    field, parse = _server_setup(server)
+    localizers: dict[tuple[str, int], Localizer] = {}
+    with open(path, encoding="utf-8") as lines:
+        for i, line in enumerate(lines):
+            if not line.strip():
+                continue
+            try:
+                record = json.loads(line)
+                if not isinstance(record, dict):
+                    raise ReplayError(f"a record must be a JSON object, got {type(record).__name__}")
+                if "agent" not in record or "raw" not in record:
+                    raise ReplayError("a record needs 'agent' and 'raw'")
+                agent = _agent(record["agent"])
+                raw = record["raw"]
+                if not isinstance(raw, str):
+                    raise ReplayError(f"'raw' must be a string, got {type(raw).__name__}")
+                key = (agent.team, agent.unum)
+                localizer = localizers.get(key)
+                if localizer is None:
+                    seed = zlib.crc32(f"{agent.team}/{agent.unum}".encode())
+                    localizer = localizers[key] = Localizer(field, agent.side, params=params, seed=seed)
+                if record.get("beam") is not None:
+                    localizer.beam(*_beam(record["beam"]))
+                estimate = localizer.update(parse(raw.encode(), agent))
+            except json.JSONDecodeError as exc:
+                raise ReplayError(f"{path}:{i + 1}: not JSON ({exc.msg})") from None
+            except ReplayError as exc:
+                raise ReplayError(f"{path}:{i + 1}: {exc}") from None
+            yield {
+                "i": i,
+                "x": round(estimate.x, 4),
+                "y": round(estimate.y, 4),
+                "theta_deg": round(math.degrees(estimate.theta), 3),
+                "confidence": round(estimate.confidence, 3),
+            }
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """``replay localization FILE [--server simspark|mujoco] [--json]``: print one line per record."""
+    parser = argparse.ArgumentParser(
+        prog="apollo3d replay localization",
+        description="Run the localizer offline over recorded perceptions (JSON Lines with 'agent' and 'raw').",
+    )
+    parser.add_argument("file", metavar="FILE", help="JSON Lines recording")
+    parser.add_argument("--server", choices=SERVERS, default="simspark", help="server that recorded FILE")
+    parser.add_argument("--json", action="store_true", help="print JSON Lines (default: a text table)")
+    args = parser.parse_args(argv)
+    try:
+        if not args.json:
+            print(f"{'i':>6} {'x':>9} {'y':>9} {'theta_deg':>10} {'confidence':>10}")
+        for result in replay_localization(args.file, args.server):
+            if args.json:
+                print(json.dumps(result))
+            else:
+                print(
+                    f"{result['i']:>6} {result['x']:>9.4f} {result['y']:>9.4f} "
+                    f"{result['theta_deg']:>10.3f} {result['confidence']:>10.3f}"
+                )
+    except BrokenPipeError:  # the reader went away (| head): not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 0
+    except (ReplayError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

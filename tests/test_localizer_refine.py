@@ -1,0 +1,98 @@
+"""The refinement: Gauss-Newton on the frame likelihood around a pose hypothesis (an iterated EKF)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.localizer.observation import build_frame
+from services.localizer.refine import PoseTrack, RefineSettings
+from services.localizer.synthetic import simulate_vision
+from shared.field import SIMSPARK_FIELD
+from shared.geometry import camera_in_body
+from shared.robots import NAO
+from shared.schemas import LandmarkSeen, Vision
+
+FIELD = SIMSPARK_FIELD
+SETTINGS = RefineSettings()
+
+
+def _frame(vision, pan=0.0):
+    position, rotation = camera_in_body(NAO, pan, 0.0)
+    return build_frame(vision, FIELD, position, rotation)
+
+
+def _track(mean, sd=(0.1, 0.1, math.radians(2.0), 0.05)):
+    return PoseTrack(np.asarray(mean, dtype=float), np.diag(np.square(sd)))
+
+
+@pytest.mark.parametrize("offset", [(0.05, -0.03, 1.0, 0.01), (0.12, -0.08, 2.5, 0.02)])
+def test_converges_from_centimetres_off_to_the_exact_pose(offset):
+    truth = np.array([-6.0, 1.5, math.radians(30.0), -0.03])
+    frame = _frame(simulate_vision(FIELD, tuple(truth[:3]), dz=truth[3]))
+    dx, dy, dth_deg, ddz = offset
+    track = _track(truth + (dx, dy, math.radians(dth_deg), ddz))
+    result = track.update(frame, FIELD, SETTINGS)
+    # a MAP estimate: the prior pulls a little (well under a millimetre here)
+    np.testing.assert_allclose(track.mean, truth, atol=1e-3)
+    assert abs(track.mean[2] - truth[2]) < math.radians(0.01)
+    assert result.iterations < SETTINGS.max_iterations
+    if dx < 0.1:
+        assert result.inlier_fraction == 1.0
+    else:  # far lines the prior puts over 0.5 m from any painted line sit this frame out
+        assert result.inlier_fraction > 0.7
+
+
+def test_covariance_is_consistent_with_the_errors():
+    """Over noisy single frames, the normalized error e^T P^-1 e averages the state dimension."""
+    rng = np.random.default_rng(1)
+    truth = np.array([3.0, -4.0, math.radians(120.0), 0.0])
+    nees = []
+    for _ in range(60):
+        frame = _frame(simulate_vision(FIELD, tuple(truth[:3]), rng))
+        start = truth + rng.normal(0.0, [0.05, 0.05, 0.01, 0.01])
+        track = _track(start, sd=(1.0, 1.0, 0.5, 0.2))  # a vague prior: the frame decides
+        track.update(frame, FIELD, SETTINGS)
+        e = track.mean - truth
+        e[2] = (e[2] + math.pi) % (2 * math.pi) - math.pi
+        nees.append(e @ np.linalg.solve(track.cov, e))
+    assert 2.0 < np.mean(nees) < 7.0  # chi-square with 4 degrees of freedom averages 4
+
+
+def test_frames_accumulate_while_standing():
+    rng = np.random.default_rng(2)
+    truth = np.array([-10.0, -3.0, math.radians(-10.0), -0.02])
+    track = _track(truth[:3].tolist() + [0.0])
+    sds = []
+    for _ in range(10):
+        track.update(_frame(simulate_vision(FIELD, tuple(truth[:3]), rng, dz=truth[3])), FIELD, SETTINGS)
+        sds.append(math.sqrt(track.cov[0, 0]))
+    assert sds[-1] < sds[0] / 2.5  # about 1/sqrt(10)
+    assert math.hypot(*(track.mean[:2] - truth[:2])) < 0.005
+    assert track.mean[3] == pytest.approx(truth[3], abs=0.003)  # the camera height, from the elevations
+
+
+def test_an_outlier_is_gated_out():
+    rng = np.random.default_rng(3)
+    truth = np.array([0.0, 0.0, 0.0, 0.0])
+    vision = simulate_vision(FIELD, (0.0, 0.0, 0.0), rng)
+    name, (d, az, el) = vision.landmarks[0].name, vision.landmarks[0].polar
+    corrupted = Vision(landmarks=[LandmarkSeen(name, (d + 2.0, az, el))] + vision.landmarks[1:], lines=vision.lines)
+    track = _track(truth, sd=(0.02, 0.02, 0.005, 0.02))
+    result = track.update(_frame(corrupted), FIELD, SETTINGS)
+    assert result.inlier_fraction < 1.0
+    assert math.hypot(*track.mean[:2]) < 0.01
+
+
+def test_a_single_line_leaves_the_position_along_it_unknown():
+    """Facing a touch line with nothing else in view: the distance to it is known, not where along it."""
+    truth = (5.0, -9.0, math.radians(-90.0))
+    vision = simulate_vision(FIELD, truth)
+    assert len(vision.landmarks) == 0 and len(vision.lines) == 1
+    track = _track(list(truth) + [0.0], sd=(0.3, 0.3, 0.05, 0.05))
+    track.update(_frame(vision), FIELD, SETTINGS)
+    sd = np.sqrt(np.diag(track.cov))
+    assert sd[1] < 0.01  # across the line (y)
+    assert sd[0] > 0.25  # along the line (x): the prior's 0.3 m barely shrinks
