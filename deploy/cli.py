@@ -26,10 +26,15 @@ BENCHES = {
 }
 
 
-def _zenoh_settings(args: argparse.Namespace, file_values: dict[str, Any]) -> ZenohSettings:
+def _zenoh_settings(
+    args: argparse.Namespace, file_values: dict[str, Any], standalone_ok: bool = False
+) -> ZenohSettings:
     values = dict(file_values.get("zenoh", {}))
     if getattr(args, "router", None):
         values["connect"] = [args.router]
+    elif standalone_ok and not values:
+        # No router named: run as an isolated peer (scouting is off), e.g. a server on its own.
+        values = {"mode": "peer", "connect": []}
     return load(ZenohSettings, values, prefix="zenoh.")
 
 
@@ -90,7 +95,7 @@ def cmd_server(args: argparse.Namespace) -> int:
         values["mode"] = "fast"
     apply_overrides(values, args.set)
     settings = load(SimulatorSettings, values, prefix="simulator.")
-    asyncio.run(run_services([SimulatorService(settings)], _zenoh_settings(args, file_values)))
+    asyncio.run(run_services([SimulatorService(settings)], _zenoh_settings(args, file_values, standalone_ok=True)))
     return 0
 
 

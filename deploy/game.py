@@ -226,7 +226,16 @@ def process_specs(plan: GamePlan, router: str, server_url: str, embedded_ports: 
     for team in plan.teams:
         for unum in range(1, team.players + 1):
             per_service = {
-                "agent_io": {"server": server_url, **plan.service_settings.get("agent_io", {})},
+                "agent_io": {
+                    "server": server_url,
+                    # A real server carries say/hear itself and publishes no clock: one agent does.
+                    **(
+                        {}
+                        if embedded_ports is not None
+                        else {"server_channel": True, "publish_clock": team is plan.teams[0] and unum == 1}
+                    ),
+                    **plan.service_settings.get("agent_io", {}),
+                },
                 "localizer": {"seed": plan.seed, **plan.service_settings.get("localizer", {})},
                 "tracker": dict(plan.service_settings.get("tracker", {})),
                 "coordinator": dict(plan.service_settings.get("coordinator", {})),
@@ -352,6 +361,9 @@ def build_summary(
         if clock is not None:
             connected = clock.connected_left if side == "left" else clock.connected_right
             goals = clock.score_left if side == "left" else clock.score_right
+        if not connected:
+            # A server that is not ours does not count its players for us: ask our agent_io's.
+            connected = sum(1 for st in io if st.gauges.get("connected") == 1.0)
         exp = expected[team.name]
         summary["teams"][side] = {
             "name": team.name,

@@ -355,3 +355,25 @@ async def test_agent_io_carries_the_team_channel_on_a_real_server(tmp_path, rout
         server.close()
         for c in (hears, rejected, alive):
             c.close()
+
+
+def test_team_command_plays_against_a_server_someone_else_started(tmp_path):
+    """`apollo3d team --server simspark://...` joins a server it did not start and reports on it."""
+    port, monitor = free_port(), free_port()
+    server = spawn(cli("server", "--port", str(port), "--monitor-port", str(monitor)), tmp_path / "server.log")
+    try:
+        wait_port(port)
+        out = subprocess.run(
+            cli("team", "--server", f"simspark://127.0.0.1:{port}", "--players", "2", "--seconds", "4",
+                "--json", "--run-dir", str(tmp_path / "team")),
+            cwd=REPO, capture_output=True, text=True, timeout=180,
+        )
+        assert out.returncode == 0, out.stderr[-2000:]
+        summary = json.loads(out.stdout.strip().splitlines()[-1])
+        team = summary["teams"]["left"]
+        assert team["players_connected"] == 2
+        assert team["services"]["alive"] == team["services"]["expected"] == 9
+        assert team["percepts"]["published"] > 0 and team["percepts"]["parse_errors"] == 0
+        assert summary["sim_seconds"] >= 4.0
+    finally:
+        stop(server)

@@ -35,7 +35,7 @@ from urllib.parse import urlparse
 from shared import keys
 from shared.framing import FrameError, read_frame, write_frame
 from shared.robots import NAO
-from shared.schemas import Action, AgentId, Hear, Percept, Say, SayRejected
+from shared.schemas import Action, AgentId, GameClock, Hear, Percept, Say, SayRejected
 from shared.service import Service
 from shared.sexpr import effector
 
@@ -62,6 +62,9 @@ class AgentIOSettings:
     max_frame_bytes: int = 1 << 20
     #: the server carries say/hear (rcssserver3d); off for the embedded server (the emulator does)
     server_channel: bool = False
+    #: publish the game clock from this agent's perceptions (a server that is not ours
+    #: publishes none; the deploy asks one agent of the game to do it)
+    publish_clock: bool = False
 
     def __post_init__(self) -> None:
         keys.check_team_name(self.team)
@@ -123,6 +126,7 @@ class AgentIOService(Service):
         s = self.settings
         self.percept_pub = self.publisher(keys.percept(s.team, s.unum))
         self.subscribe(keys.action(s.team, s.unum), Action, self._on_action)
+        self.clock_pub = self.publisher(keys.CLOCK) if s.publish_clock else None
         if s.server_channel:
             self.hear_pub = self.publisher(keys.hear(s.team, s.unum))
             self.rejected_pub = self.publisher(keys.rejected(s.team, s.unum))
@@ -186,6 +190,17 @@ class AgentIOService(Service):
             self.count("percepts_published")
             if s.server_channel and percept.heard:
                 self._publish_heard(percept)
+            if self.clock_pub is not None:
+                self.clock_pub.put(
+                    GameClock(
+                        cycle=percept.cycle,
+                        sim_time_s=percept.server_time_s,
+                        game_time_s=percept.game_time_s,
+                        play_mode=percept.play_mode,
+                        score_left=percept.score_left,
+                        score_right=percept.score_right,
+                    )
+                )
             await self._answer(writer, percept.cycle)
 
     def _parse(self, data: bytes) -> Percept | None:
