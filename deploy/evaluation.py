@@ -33,6 +33,11 @@ def _rms(values: list[float]) -> float | None:
     return round(float(math.sqrt(np.mean(np.square(values)))), 4) if values else None
 
 
+def _pct(values: list[float], q: float) -> float | None:
+    """The q-th percentile of |values| (RMSEs hide whether a few outliers or everything is off)."""
+    return round(float(np.percentile(np.abs(values), q)), 4) if values else None
+
+
 class GameEvaluator:
     def __init__(self) -> None:
         self._truth: OrderedDict[int, GroundTruth] = OrderedDict()
@@ -79,15 +84,21 @@ class GameEvaluator:
         return {
             "localization": {
                 "rmse_m": _rms(pose),
-                "p95_m": round(float(np.percentile(pose, 95)), 4) if pose else None,
+                "median_m": _pct(pose, 50),
+                "p95_m": _pct(pose, 95),
                 "heading_rmse_deg": _rms(self.heading_err_deg),
+                "heading_p95_deg": _pct(self.heading_err_deg, 95),
                 "lost_fraction": round(float(np.mean(np.array(pose) > LOST_ERROR_M)), 5) if pose else None,
                 "samples": len(pose),
             },
             "ball": {
                 "rmse_m": _rms(self.ball_err_seen),
+                "p95_m": _pct(self.ball_err_seen, 95),
                 "rmse_unseen_m": _rms(self.ball_err_unseen),
+                "p95_unseen_m": _pct(self.ball_err_unseen, 95),
                 "velocity_rmse_mps": _rms(self.ball_vel_err),
+                "velocity_median_mps": _pct(self.ball_vel_err, 50),
+                "velocity_p95_mps": _pct(self.ball_vel_err, 95),
                 "samples_seen": len(self.ball_err_seen),
                 "samples_unseen": len(self.ball_err_unseen),
             },
