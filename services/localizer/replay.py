@@ -29,13 +29,14 @@ import math
 import os
 import sys
 import zlib
+from dataclasses import dataclass
 from typing import Callable, Iterator, Optional, Sequence
 
 from shared.field import SIMSPARK_FIELD, FieldModel
 from shared.schemas import AgentId, Percept, SchemaError
 from services.localizer.particle_filter import Localizer, LocalizerParams
 
-__all__ = ["ReplayError", "replay_localization", "main"]
+__all__ = ["ReplayError", "ReplayRecord", "read_records", "agent_seed", "server_setup", "replay_localization", "main"]
 
 SERVERS = ("simspark", "mujoco")
 
@@ -56,7 +57,8 @@ def _simspark_parser() -> Callable[[bytes, AgentId], Percept]:
     return parse
 
 
-def _server_setup(server: str) -> tuple[FieldModel, Callable[[bytes, AgentId], Percept]]:
+def server_setup(server: str) -> tuple[FieldModel, Callable[[bytes, AgentId], Percept]]:
+    """The field and the perception parser (raw bytes, agent -> Percept) of recordings from ``server``."""
     if server == "simspark":
         return SIMSPARK_FIELD, _simspark_parser()
     if server == "mujoco":
@@ -90,17 +92,25 @@ def _beam(value: object) -> tuple[float, float, float]:
     return x, y, math.radians(deg)
 
 
-def replay_localization(
-    path: str, server: str = "simspark", params: Optional[LocalizerParams] = None
-) -> Iterator[dict]:
-    """Localize every record of the JSONL file ``path``; yields one result per record, in order.
+@dataclass(frozen=True)
+class ReplayRecord:
+    """What a replay may read of one record: its line index (0-based), the agent, the raw perception,
+    and the beam before it (x m, y m, theta rad of the team frame), if any."""
+
+    i: int
+    agent: AgentId
+    raw: str
+    beam: Optional[tuple[float, float, float]] = None
+
+
+def read_records(path: str) -> Iterator[ReplayRecord]:
+    """The records of the JSONL file ``path``, in order, reading only ``agent``, ``raw`` and ``beam``.
 
     Blank lines are skipped (they are not records; ``i`` still counts file
     lines). Raises :class:`ReplayError` naming the line for a record that is
-    not JSON, lacks ``agent`` or ``raw``, or whose perception does not parse.
+    not JSON or lacks ``agent`` or ``raw``, or whose ``agent`` or ``beam`` is
+    malformed. Every replay (localization, tracking) reads its input here.
     """
-    field, parse = _server_setup(server)
-    localizers: dict[tuple[str, int], Localizer] = {}
     with open(path, encoding="utf-8") as lines:
         for i, line in enumerate(lines):
             if not line.strip():
@@ -115,25 +125,49 @@ def replay_localization(
                 raw = record["raw"]
                 if not isinstance(raw, str):
                     raise ReplayError(f"'raw' must be a string, got {type(raw).__name__}")
-                key = (agent.team, agent.unum)
-                localizer = localizers.get(key)
-                if localizer is None:
-                    seed = zlib.crc32(f"{agent.team}/{agent.unum}".encode())
-                    localizer = localizers[key] = Localizer(field, agent.side, params=params, seed=seed)
-                if record.get("beam") is not None:
-                    localizer.beam(*_beam(record["beam"]))
-                estimate = localizer.update(parse(raw.encode(), agent))
+                beam = None if record.get("beam") is None else _beam(record["beam"])
             except json.JSONDecodeError as exc:
                 raise ReplayError(f"{path}:{i + 1}: not JSON ({exc.msg})") from None
             except ReplayError as exc:
                 raise ReplayError(f"{path}:{i + 1}: {exc}") from None
-            yield {
-                "i": i,
-                "x": round(estimate.x, 4),
-                "y": round(estimate.y, 4),
-                "theta_deg": round(math.degrees(estimate.theta), 3),
-                "confidence": round(estimate.confidence, 3),
-            }
+            yield ReplayRecord(i, agent, raw, beam)
+
+
+def agent_seed(agent: AgentId) -> int:
+    """The seed of an agent's localizer in a replay: from its identity, so that a replay is reproducible."""
+    return zlib.crc32(f"{agent.team}/{agent.unum}".encode())
+
+
+def replay_localization(
+    path: str, server: str = "simspark", params: Optional[LocalizerParams] = None
+) -> Iterator[dict]:
+    """Localize every record of the JSONL file ``path``; yields one result per record, in order.
+
+    Records are read by :func:`read_records`. Raises :class:`ReplayError`
+    naming the line for a record it refuses or whose perception does not
+    parse.
+    """
+    field, parse = server_setup(server)
+    localizers: dict[tuple[str, int], Localizer] = {}
+    for record in read_records(path):
+        agent = record.agent
+        try:
+            key = (agent.team, agent.unum)
+            localizer = localizers.get(key)
+            if localizer is None:
+                localizer = localizers[key] = Localizer(field, agent.side, params=params, seed=agent_seed(agent))
+            if record.beam is not None:
+                localizer.beam(*record.beam)
+            estimate = localizer.update(parse(record.raw.encode(), agent))
+        except ReplayError as exc:
+            raise ReplayError(f"{path}:{record.i + 1}: {exc}") from None
+        yield {
+            "i": record.i,
+            "x": round(estimate.x, 4),
+            "y": round(estimate.y, 4),
+            "theta_deg": round(math.degrees(estimate.theta), 3),
+            "confidence": round(estimate.confidence, 3),
+        }
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -4,7 +4,9 @@ An agent cannot tell it from rcssserver3d on the wire: 4-byte length-prefixed
 S-expressions on the agent port (3100) and the monitor/trainer port (3200);
 ``(scene ...)``, ``(init (unum n)(teamname T))``, ``(beam x y rot)``,
 ``(syn)``; perceptions with ``time``, ``GS``, ``GYR``, ``ACC``, ``HJ`` every
-cycle and ``See`` every third. The world behind it is kinematic
+cycle and ``See`` every third (the text is built by
+:mod:`services.simulator.perception`, which the in-process benchmarks share).
+The world behind it is kinematic
 (:mod:`services.simulator.world`), so this server adds a small, documented
 effector extension for it:
 
@@ -56,6 +58,8 @@ from shared.schemas import AgentTruth, GameClock, GroundTruth
 from shared.service import Service
 from shared.sexpr import SExprError, parse
 
+from services.simulator.perception import GameStateInfo, perception_text
+from services.simulator.perception import two_decimals as _f
 from services.simulator.referee import Referee, RefereeParams
 from services.simulator.vision import VisionParams, VisionSensor
 from services.simulator.world import World, WorldParams
@@ -103,10 +107,6 @@ class SimulatorSettings:
             port = getattr(self, name)
             if not 0 <= port <= 65535:
                 raise ValueError(f"simulator.{name} must be a TCP port, not {port}")
-
-
-def _f(x: float) -> str:
-    return f"{x:.2f}"
 
 
 @dataclass(eq=False)
@@ -419,34 +419,20 @@ class SimulatorService(Service):
             pass
 
     def _send_perceptions(self) -> None:
-        see_now = self.cycle % self.vision.params.period_cycles == 0
-        t = self.cycle * CYCLE_S
         ref = self.referee
-        gs_common = f"(sl {ref.score['left']}) (sr {ref.score['right']}) (t {_f(ref.game_time_s)}) (pm {ref.play_mode})"
+        game = GameStateInfo(ref.play_mode, ref.game_time_s, ref.score["left"], ref.score["right"])
         for key in sorted(self.agents):
             conn = self.agents[key]
-            agent = self.world.agents[key]
-            parts = [f"(time (now {_f(t)}))"]
-            if not conn.first_gs_sent:
-                parts.append(f"(GS (unum {conn.unum}) (team {conn.side}) {gs_common})")
-                conn.first_gs_sent = True
-            else:
-                parts.append(f"(GS {gs_common})")
-            omega_dps = math.degrees(agent.omega)
-            ax, ay, az = agent.acc_body()
-            parts.append(f"(GYR (n torso) (rt 0.00 0.00 {_f(omega_dps)}))")
-            parts.append(f"(ACC (n torso) (a {_f(ax)} {_f(ay)} {_f(az)}))")
-            parts.append(f"(HJ (n hj1) (ax {_f(math.degrees(agent.head_pan))}))")
-            parts.append(f"(HJ (n hj2) (ax {_f(math.degrees(agent.head_tilt) / NAO.tilt_joint_sign)}))")
-            if see_now:
-                parts.append(self.vision.observe(self.world, key[0], key[1], self.team_names))
-            ox, oy, oth = agent.odometry
-            parts.append(f"(ODO (p {ox:.4f} {oy:.4f} {math.degrees(oth):.3f}))")
+            text = perception_text(
+                self.world, self.vision, key[0], key[1], self.cycle, game, self.team_names,
+                announce_identity=not conn.first_gs_sent, cycle_s=CYCLE_S,
+            )
+            conn.first_gs_sent = True
             if self.settings.sense_truth:
-                parts.append(self._truth_expressions(key))
+                text += self._truth_expressions(key)
             conn.awaiting_syn = True
             conn.syn_event.clear()
-            self._send(conn, "".join(parts))
+            self._send(conn, text)
 
     def _truth_expressions(self, key: tuple[str, int]) -> str:
         """SimSpark's setSenseMyPos/Orien/BallPos output: head position and heading, team frame."""
