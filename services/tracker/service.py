@@ -27,6 +27,11 @@ class TrackerSettings:
     unum: int = 1
     field: str = "simspark"
     pose_timeout_s: float = 0.5
+    #: fuse a teammate's ball report only when our own sighting is older than this (s).
+    #: Reports are for the ball we do not see; while we see it, a delayed report adds only
+    #: the teammate's errors, and through the delayed-position model they reach the velocity
+    #: (in an 11-v-11 game: velocity p95 36 m/s with reports always fused).
+    ball_reports_after_s: float = 0.5
 
 
 class TrackerService(Service):
@@ -54,6 +59,8 @@ class TrackerService(Service):
         if not self._reports or self._tracker is None:
             return
         reports, self._reports = self._reports, []
+        own_sighting_age = getattr(self._tracker.ball, "vision_age_s", float("inf"))
+        want_ball = own_sighting_age > self.settings.ball_reports_after_s
         for r in reports:
             age = r.age_s + max(0, cycle - r.cycle) * 0.02
             used = self._tracker.on_report(
@@ -61,7 +68,7 @@ class TrackerService(Service):
                 age,
                 self_xy=r.position,
                 self_sd_m=0.05 if r.position_confident else 0.5,
-                ball_xy=r.ball if r.sees_ball else None,
+                ball_xy=r.ball if (r.sees_ball and want_ball) else None,
             )
             self.count("reports_used" if any(used.values()) else "reports_dropped")
 
