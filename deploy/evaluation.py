@@ -9,8 +9,9 @@ as in the league's evaluations: before kick-off agents are being beamed.
 Figures (metres, degrees, m/s):
 
 * ``localization``: ``rmse_m``, ``p95_m``, ``heading_rmse_deg`` over every
-  agent and PlayOn cycle, and ``lost_fraction`` (share of those with a
-  position error above 0.5 m);
+  agent and PlayOn cycle, ``lost_fraction`` (share of those with a
+  position error above 0.5 m) and ``confident_wrong_fraction`` (share where
+  the confidence was 0.5 or more but the pose off by more than 0.05 m or 1°);
 * ``ball``: ``rmse_m`` while the agent sees the ball, ``rmse_unseen_m``
   while it does not (what the team channel buys), ``velocity_rmse_mps``.
 """
@@ -27,6 +28,8 @@ from shared.schemas import EstimateLog, GroundTruth
 #: cycles of truth kept for late estimate batches
 TRUTH_WINDOW_CYCLES = 1500
 LOST_ERROR_M = 0.5
+#: the localizer's confidence at which it vouches for its pose within 0.05 m and 1 degree
+CONFIDENT = 0.5
 
 
 def _rms(values: list[float]) -> float | None:
@@ -42,6 +45,8 @@ class GameEvaluator:
     def __init__(self) -> None:
         self._truth: OrderedDict[int, GroundTruth] = OrderedDict()
         self.pose_err: list[float] = []
+        #: poses the localizer vouched for (confidence >= 0.5 means within 0.05 m and 1 deg) that were not
+        self.confident_wrong = 0
         self.heading_err_deg: list[float] = []
         self.ball_err_seen: list[float] = []
         self.ball_err_unseen: list[float] = []
@@ -69,9 +74,12 @@ class GameEvaluator:
                     continue
                 tx, ty = sign * me.x, sign * me.y
                 ttheta = me.theta if sign > 0 else me.theta + math.pi
-                self.pose_err.append(math.hypot(row[0] - tx, row[1] - ty))
+                err = math.hypot(row[0] - tx, row[1] - ty)
+                self.pose_err.append(err)
                 dtheta = (row[2] - ttheta + math.pi) % (2 * math.pi) - math.pi
                 self.heading_err_deg.append(math.degrees(dtheta))
+                if len(row) >= 4 and row[3] >= CONFIDENT and (err > 0.05 or abs(math.degrees(dtheta)) > 1.0):
+                    self.confident_wrong += 1
             elif log.what == "ball" and len(row) >= 5:
                 bx, by = sign * truth.ball[0], sign * truth.ball[1]
                 bvx, bvy = sign * truth.ball_velocity[0], sign * truth.ball_velocity[1]
@@ -89,6 +97,7 @@ class GameEvaluator:
                 "heading_rmse_deg": _rms(self.heading_err_deg),
                 "heading_p95_deg": _pct(self.heading_err_deg, 95),
                 "lost_fraction": round(float(np.mean(np.array(pose) > LOST_ERROR_M)), 5) if pose else None,
+                "confident_wrong_fraction": round(self.confident_wrong / len(pose), 5) if pose else None,
                 "samples": len(pose),
             },
             "ball": {
