@@ -78,8 +78,20 @@ def is_fallen(percept: Percept, params: BehaviourParams) -> bool:
     return abs(roll) > params.fallen_tilt or abs(pitch) > params.fallen_tilt
 
 
-def _walk_to(pose: Pose, tx: float, ty: float, face: float, p: BehaviourParams) -> tuple[float, float, float]:
-    """An omnidirectional walk command (body frame) towards (tx, ty), turning to ``face``."""
+def walk_to(
+    pose: Pose,
+    tx: float,
+    ty: float,
+    face: float,
+    p: BehaviourParams,
+    face_travel_beyond_m: float = 1.0,
+) -> tuple[float, float, float]:
+    """An omnidirectional walk command (body frame) towards (tx, ty), turning to ``face``.
+
+    Farther than ``face_travel_beyond_m`` from the target the body turns to
+    the direction of travel (the walk is fastest forwards); nearer, to
+    ``face``. ``math.inf`` always faces ``face`` (a goalie stepping sideways).
+    """
     dx, dy = tx - pose.x, ty - pose.y
     dist = math.hypot(dx, dy)
     c, s = math.cos(pose.theta), math.sin(pose.theta)
@@ -88,9 +100,13 @@ def _walk_to(pose: Pose, tx: float, ty: float, face: float, p: BehaviourParams) 
     vx = speed * bx / dist if dist > 1e-6 else 0.0
     vy = speed * by / dist if dist > 1e-6 else 0.0
     # Far away: face the direction of travel; near: face the requested heading.
-    heading = math.atan2(dy, dx) if dist > 1.0 else face
+    heading = math.atan2(dy, dx) if dist > face_travel_beyond_m else face
     omega = max(-p.max_turn, min(p.max_turn, p.turn_gain * wrap_angle(heading - pose.theta)))
     return vx, vy, omega
+
+
+#: The name the skeleton's own code uses.
+_walk_to = walk_to
 
 
 def decide(

@@ -1,0 +1,547 @@
+"""The behaviour from the tactic decision, and the per-agent tactic core for the three experiment profiles.
+
+:func:`decide_action` turns one agent's role into an :class:`~shared.schemas.Action`:
+
+* fallen: get up (``Action.get_up``), nothing else;
+* Hero: walk behind the ball on the line from the opponent goal's centre
+  through it -- around the ball when in front of it, via a point beside it
+  and one diagonally behind it, so it never pushes the ball back -- then
+  kick toward the goal when in reach and aligned, unless an opponent
+  stands in the kick's lane (within ``kick_lane_half_width_m`` of the first
+  ``kick_lane_length_m`` of the ball's path) and the goal is farther than
+  ``shoot_range_m``: then dribble (walk through the ball along the aim). In
+  the embedded server a kick (~5 m of roll, then a 7 s chase) gains ground
+  about twice as fast as a dribble (closed-loop runs of one Hero from the
+  centre: 15 m in ~26 s kicking, 7-10 m in 30 s dribbling), so the Hero
+  dribbles only where a kick would hit a body;
+  in an opponent's set piece it waits ``set_piece_distance_m`` behind the ball;
+* goalie: stays on its goal line ``goalie_line_offset_m`` out, at the
+  tracker's predicted goal-line crossing ``cross_y`` when the ball is rolling
+  toward the goal mouth (clamped to the posts), else at its formation slot;
+  always facing the ball (it steps sideways, never turns its back);
+* the others: walk to their slot facing the ball, round the ball (never
+  through it) when it lies on the way.
+
+Before kick-off and after a goal the skeleton's beam logic runs unchanged.
+
+:class:`Tactician` is the stateful per-agent core: formation (with
+hysteresis), Hero (by profile), roles (consensus), then the action.
+Profiles (:class:`Profile`):
+
+* ``voting`` (the paper): the Hero is the tally of the latest vote of every
+  player (heard messages, the own one as sent); formation ball, positions and
+  role vectors come from the same messages, so all agents compute the same;
+* ``nearest``: the same messages, but each agent is Hero when it believes it
+  is nearest the ball (:func:`~services.coordinator.hero_vote.nearest_hero`), no vote;
+* ``no-comm``: no messages at all; each agent follows its own vote on its
+  own tracker's view, and assigns roles on its own data.
+
+Wiring (one agent, each cycle)::
+
+    decision = tactician.step(percept, pose, world, channel.latest().values())
+    text = channel.compose(cycle, pose4, ball_xy, sees_ball, fallen, decision.proposal,
+                           decision.vote.hero if decision.vote else None,
+                           decision.vote.weight if decision.vote else 0.0)   # not in no-comm
+    if text is not None:
+        tactician.remember_sent(channel.codec.decode(text), cycle)
+    publish(decision.action)
+
+In the first turn (before every player has spoken once) agents still miss
+each other's messages and may disagree for a few cycles; from then on, with
+every message heard by everyone, they compute the same Hero and slots.
+
+Frame: the agent's team frame (own goal at negative x), metres, radians, seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field as dataclass_field
+from enum import StrEnum
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from shared.field import FieldModel, wrap_angle
+from shared.schemas import Action, AgentId, BallEstimate, Percept, Pose, TeamReport, WorldModel
+from shared.team_message import Role, TeamMessage
+from services.coordinator.formation import FormationKind, FormationParams, FormationSelector, make_formation
+from services.coordinator.hero_vote import (
+    BallView,
+    HeroElection,
+    PlayerView,
+    Vote,
+    VoteParams,
+    nearest_hero,
+    quantize_weight,
+    votes_from_reports,
+)
+from services.coordinator.roles import RolePlan, plan_roles
+from services.coordinator.skeleton_behaviour import (
+    BEAM_MODES,
+    BehaviourParams,
+    _opponent_set_piece,
+    decide as skeleton_decide,
+    is_fallen,
+    kickoff_position,
+    walk_to,
+)
+from services.tracker.ball import BallModel, TrackerInputError
+from services.tracker.prediction import BallPrediction, predict_ball
+
+__all__ = [
+    "Profile",
+    "TacticsParams",
+    "Decision",
+    "decide_action",
+    "Tactician",
+    "own_report",
+]
+
+
+class Profile(StrEnum):
+    """The experiment's switches (module docstring)."""
+
+    VOTING = "voting"
+    NEAREST = "nearest"
+    NO_COMM = "no-comm"
+
+
+@dataclass(frozen=True)
+class TacticsParams:
+    """Behaviour gains and limits (m, m/s, rad, s) plus the vote's and the formation's parameters."""
+
+    behaviour: BehaviourParams = dataclass_field(default_factory=BehaviourParams)
+    vote: VoteParams = dataclass_field(default_factory=VoteParams)
+    formation: FormationParams = dataclass_field(default_factory=FormationParams)
+    #: the Hero goes round the ball at this radius when not behind it
+    clear_radius_m: float = 0.45
+    #: the others' paths keep this far from the ball
+    avoid_ball_m: float = 0.8
+    #: at the slot when this near (then only turn to the ball)
+    arrive_m: float = 0.15
+    #: within this distance of the goal the Hero always shoots
+    shoot_range_m: float = 6.0
+    kick_lane_length_m: float = 3.0
+    kick_lane_half_width_m: float = 0.5
+    dribble_speed_mps: float = 0.6
+    #: dribble only this well aligned with the aim (rad) and this near the aim line (m)
+    dribble_align_rad: float = 0.3
+    dribble_lateral_m: float = 0.12
+    dribble_reach_m: float = 0.6
+    #: kick when the ball is this far in front of the body (m), this far sideways at most (m)
+    kick_reach_min_m: float = 0.12
+    kick_lateral_m: float = 0.12
+    set_piece_distance_m: float = 2.0
+    goalie_line_offset_m: float = 0.3
+    goalie_post_margin_m: float = 0.15
+    #: a predicted crossing this far outside a post still moves the goalie (to the post)
+    goalie_cross_slack_m: float = 0.5
+    #: heard reports older than this are ignored (below the slot counter's 1.28 s wrap)
+    max_report_age_s: float = 1.0
+    cycle_s: float = 0.02
+    #: a said message reaches the teammates this many cycles later
+    delivery_cycles: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("clear_radius_m", "avoid_ball_m", "arrive_m", "shoot_range_m", "kick_lane_length_m",
+                     "kick_lane_half_width_m",
+                     "dribble_speed_mps", "dribble_align_rad", "dribble_lateral_m", "dribble_reach_m",
+                     "kick_reach_min_m", "kick_lateral_m", "set_piece_distance_m", "goalie_line_offset_m",
+                     "goalie_post_margin_m", "goalie_cross_slack_m", "max_report_age_s", "cycle_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v}")
+        if self.cycle_s <= 0.0 or self.delivery_cycles < 0:
+            raise ValueError("cycle_s must be > 0 and delivery_cycles >= 0")
+
+
+# --- geometry helpers ---------------------------------------------------------------------------
+def _around_ball(
+    start: tuple[float, float], goal: tuple[float, float], ball: tuple[float, float], radius: float
+) -> tuple[float, float]:
+    """``goal``, or a waypoint beside the ball when the segment start -> goal passes within ``radius`` of it.
+
+    The waypoint is ``ball + 1.2 radius n``, ``n`` the unit normal of the
+    segment on the side where the segment passes (left on an exact hit). A
+    goal within ``radius`` of the ball is taken as is (someone has to go there).
+    """
+    s, g, b = np.asarray(start), np.asarray(goal), np.asarray(ball)
+    d = g - s
+    length2 = float(d @ d)
+    if length2 < 1e-12 or np.hypot(*(g - b)) < radius or np.hypot(*(s - b)) < radius:
+        return goal
+    t = min(max(float((b - s) @ d) / length2, 0.0), 1.0)
+    closest = s + t * d
+    off = closest - b
+    if np.hypot(*off) >= radius:
+        return goal
+    normal = np.array([-d[1], d[0]]) / math.sqrt(length2)
+    if float(off @ normal) < 0.0:
+        normal = -normal
+    w = b + 1.2 * radius * normal
+    return (float(w[0]), float(w[1]))
+
+
+def _lane_blocked(
+    ball: tuple[float, float], aim: float, opponents: Sequence[tuple[float, float]], p: TacticsParams
+) -> bool:
+    """An opponent within ``kick_lane_half_width_m`` of the first ``kick_lane_length_m`` of the kick's path."""
+    if not opponents:
+        return False
+    rel = np.asarray(opponents, dtype=float) - np.asarray(ball)
+    along = rel[:, 0] * math.cos(aim) + rel[:, 1] * math.sin(aim)
+    across = -rel[:, 0] * math.sin(aim) + rel[:, 1] * math.cos(aim)
+    in_lane = (along > 0.0) & (along < p.kick_lane_length_m) & (np.abs(across) < p.kick_lane_half_width_m)
+    return bool(np.any(in_lane))
+
+
+def _body(pose: Pose, x: float, y: float) -> tuple[float, float]:
+    """(x, y) in the body frame of ``pose`` (forward, left)."""
+    c, s = math.cos(pose.theta), math.sin(pose.theta)
+    dx, dy = x - pose.x, y - pose.y
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def _look_at(pose: Pose, x: float, y: float, tilt: float) -> tuple[float, float]:
+    pan = wrap_angle(math.atan2(y - pose.y, x - pose.x) - pose.theta)
+    return (max(-1.5, min(1.5, pan)), tilt)
+
+
+def _scan(t: float, p: BehaviourParams) -> tuple[float, float]:
+    """The skeleton's slow sinusoidal head scan (keeps landmarks and the ball coming into view)."""
+    return (p.scan_amplitude * math.sin(2 * math.pi * t / p.scan_period_s), -0.3)
+
+
+# --- the behaviour ---------------------------------------------------------------------------------
+def _hero_action(
+    agent: AgentId, cycle: int, field: FieldModel, pose: Pose, ball: tuple[float, float],
+    opponents: Sequence[tuple[float, float]], opponent_set_piece: bool, p: TacticsParams,
+) -> Action:
+    bx, by = ball
+    gx = field.opponent_goal_x
+    aim = math.atan2(0.0 - by, gx - bx)
+    ux, uy = math.cos(aim), math.sin(aim)
+    head = _look_at(pose, bx, by, -0.6)
+    if opponent_set_piece:
+        wx, wy = bx - p.set_piece_distance_m * ux, by - p.set_piece_distance_m * uy
+        wx, wy = _around_ball((pose.x, pose.y), (wx, wy), ball, p.set_piece_distance_m * 0.9)
+        face = math.atan2(by - pose.y, bx - pose.x)
+        return Action(agent, cycle, walk=walk_to(pose, wx, wy, face, p.behaviour), head=head)
+
+    rel_x, rel_y = _body(pose, bx, by)
+    heading_error = wrap_angle(aim - pose.theta)
+    # Along the aim (negative: behind the ball) and across it, from the ball to the player.
+    along = (pose.x - bx) * ux + (pose.y - by) * uy
+    across = -(pose.x - bx) * uy + (pose.y - by) * ux
+    b = p.behaviour
+    in_reach = p.kick_reach_min_m < rel_x < b.kick_reach and abs(rel_y) < p.kick_lateral_m
+    if in_reach and abs(heading_error) < b.kick_align:
+        near_goal = math.hypot(gx - bx, by) <= p.shoot_range_m
+        if near_goal or not _lane_blocked(ball, aim, opponents, p):
+            return Action(agent, cycle, kick=(b.kick_speed, heading_error), walk=(0.0, 0.0, 0.0), head=head)
+    behind = along < -0.05
+    if behind and abs(across) < p.dribble_lateral_m and -along < p.dribble_reach_m \
+            and abs(heading_error) < p.dribble_align_rad:
+        # Dribble: walk through the ball along the aim, steering back onto the aim line.
+        vy = max(-0.3, min(0.3, -2.0 * across))
+        omega = max(-b.max_turn, min(b.max_turn, b.turn_gain * heading_error))
+        c, s = math.cos(heading_error), math.sin(heading_error)
+        return Action(agent, cycle, walk=(p.dribble_speed_mps * c, vy + p.dribble_speed_mps * s, omega), head=head)
+
+    # Approach: beside the ball when in front of it, then diagonally behind it, then the approach point
+    # (each waypoint lies in the next stage, so the walk always progresses).
+    r = p.clear_radius_m
+    side = 1.0 if across >= 0.0 else -1.0
+    nx, ny = -uy * side, ux * side  # unit normal of the aim on the player's side
+    if along > 0.05:
+        wx, wy = bx + r * nx, by + r * ny
+    elif along > -b.approach_behind and abs(across) > 0.1:
+        k = r / math.sqrt(2.0)
+        wx, wy = bx + k * (nx - ux), by + k * (ny - uy)
+    else:
+        wx, wy = bx - b.approach_behind * ux, by - b.approach_behind * uy
+    return Action(agent, cycle, walk=walk_to(pose, wx, wy, aim, b), head=head)
+
+
+def _goalie_target(
+    field: FieldModel, slot: tuple[float, float] | None, prediction: BallPrediction | None, p: TacticsParams
+) -> tuple[float, float]:
+    post = max(field.goal_half_width - p.goalie_post_margin_m, 0.0)
+    if (
+        prediction is not None
+        and prediction.crosses_goal_line
+        and prediction.cross_y is not None
+        and abs(prediction.cross_y) <= field.goal_half_width + p.goalie_cross_slack_m
+    ):
+        return (field.own_goal_x + p.goalie_line_offset_m, min(max(prediction.cross_y, -post), post))
+    if slot is not None:
+        return slot
+    return (field.own_goal_x + p.goalie_line_offset_m, 0.0)
+
+
+def decide_action(
+    agent: AgentId,
+    field: FieldModel,
+    percept: Percept,
+    pose: Pose | None,
+    world: WorldModel | None,
+    role: Role,
+    target_xy: tuple[float, float] | None,
+    prediction: BallPrediction | None = None,
+    params: TacticsParams | None = None,
+    beamed: bool = False,
+) -> Action:
+    """This cycle's action for an agent in ``role`` with slot ``target_xy`` (module docstring).
+
+    ``field`` in the agent's team frame; ``prediction``: the tracker's ball
+    prediction (the goalie's crossing point); ``beamed``: a beam was sent
+    recently (the skeleton's beam logic). A field player without a slot
+    holds its kick-off spot.
+    """
+    p = params or TacticsParams()
+    b = p.behaviour
+    cycle = percept.cycle
+    if percept.play_mode in BEAM_MODES:
+        return skeleton_decide(agent, field, percept, pose, world, b, beamed=beamed)
+    if is_fallen(percept, b):
+        return Action(agent, cycle, get_up=True, walk=(0.0, 0.0, 0.0), head=(0.0, 0.0))
+    scan = _scan(percept.server_time_s, b)
+    if pose is None:
+        return Action(agent, cycle, walk=(0.0, 0.0, 0.6), head=scan)
+    ball_est = world.ball if world is not None else None
+    if ball_est is None or ball_est.age_s > b.ball_memory_s:
+        return Action(agent, cycle, walk=(0.0, 0.0, 0.8), head=scan)
+    ball = (ball_est.x, ball_est.y)
+
+    if role == Role.HERO:
+        opponents = [(pl.x, pl.y) for pl in (world.players if world else []) if not pl.teammate and not pl.lost]
+        opp_set_piece = _opponent_set_piece(percept.play_mode, agent.side)
+        return _hero_action(agent, cycle, field, pose, ball, opponents, opp_set_piece, p)
+
+    face = math.atan2(ball[1] - pose.y, ball[0] - pose.x)
+    if role == Role.GOALIE:
+        final = _goalie_target(field, target_xy, prediction, p)
+        waypoint = final
+        walk = walk_to(pose, final[0], final[1], face, b, face_travel_beyond_m=math.inf)
+        head = _look_at(pose, ball[0], ball[1], -0.4)
+    else:
+        if target_xy is None:
+            hx, hy, _ = kickoff_position(field, agent.unum, field.players_per_team)
+            target_xy = (hx, hy)
+        final = (float(target_xy[0]), float(target_xy[1]))
+        waypoint = _around_ball((pose.x, pose.y), final, ball, p.avoid_ball_m)
+        walk = walk_to(pose, waypoint[0], waypoint[1], face, b)
+        head = scan
+    if waypoint == final and math.hypot(final[0] - pose.x, final[1] - pose.y) < p.arrive_m:
+        walk = (0.0, 0.0, walk[2])  # at the slot: only keep turning to the ball
+    return Action(agent, cycle, walk=walk, head=head)
+
+
+# --- the per-agent tactic core ------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Decision:
+    """One cycle's tactic decision of one agent.
+
+    ``hero``: who this agent believes is the Hero. ``vote``: its vote this
+    cycle (None: none; in ``nearest`` never). ``proposal``: the role vector
+    to say (the message's roles field). ``role`` / ``target``: what this
+    agent does. ``plan``: the role plan (proposal, consensus, assignment).
+    """
+
+    profile: Profile
+    hero: int | None
+    vote: Vote | None
+    formation: FormationKind
+    proposal: tuple[Role, ...]
+    role: Role
+    target: tuple[float, float] | None
+    action: Action
+    plan: RolePlan | None = None
+
+
+def own_report(
+    agent: AgentId, message: TeamMessage, sent_cycle: int, params: TacticsParams | None = None
+) -> TeamReport:
+    """Our own said ``message`` as the teammates get it: heard ``delivery_cycles`` after ``sent_cycle``."""
+    p = params or TacticsParams()
+    return TeamReport(
+        listener=agent,
+        cycle=sent_cycle + p.delivery_cycles,
+        sender=message.sender,
+        age_s=p.delivery_cycles * p.cycle_s,
+        fallen=message.fallen,
+        sees_ball=message.sees_ball,
+        position_confident=message.position_confident,
+        ball=message.ball,
+        position=message.position,
+        roles=[int(r) for r in message.roles],
+        vote_hero=message.vote_hero,
+        vote_weight=message.vote_weight,
+        slot_counter=message.slot_counter,
+    )
+
+
+class Tactician:
+    """One agent's tactic core (module docstring): call :meth:`step` once per percept.
+
+    ``field``: in the agent's team frame. ``players``: the team size (default
+    the field's). After saying a message, pass it (as decoded by the
+    team's codec, so quantized as the teammates hear it) to
+    :meth:`remember_sent`: it joins the agent's own data ``delivery_cycles``
+    later, when the teammates hear it.
+    """
+
+    def __init__(
+        self,
+        agent: AgentId,
+        field: FieldModel,
+        players: int | None = None,
+        profile: Profile | str = Profile.VOTING,
+        params: TacticsParams | None = None,
+    ) -> None:
+        self.agent = agent
+        self.field = field
+        self.players = field.players_per_team if players is None else int(players)
+        if not 1 <= agent.unum <= self.players:
+            raise ValueError(f"agent {agent.unum} is not in a team of {self.players}")
+        self.profile = Profile(profile)
+        self.params = params or TacticsParams()
+        self.formations = FormationSelector(field, self.params.formation)
+        self.election = HeroElection(field, self.params.vote)
+        self._sent: list[TeamReport] = []
+        self._last_agreed_ball: tuple[float, float] | None = None
+
+    # -- own messages ------------------------------------------------------------------------
+    def remember_sent(self, message: TeamMessage, sent_cycle: int) -> None:
+        """Record what this agent said in ``sent_cycle`` (see the class docstring)."""
+        if message.sender != self.agent.unum:
+            raise ValueError(f"message of player {message.sender}, this is player {self.agent.unum}")
+        self._sent.append(own_report(self.agent, message, sent_cycle, self.params))
+        del self._sent[:-4]
+
+    def _own_sent(self, cycle: int) -> TeamReport | None:
+        delivered = [r for r in self._sent if r.cycle <= cycle]
+        return delivered[-1] if delivered else None
+
+    # -- the views ----------------------------------------------------------------------------
+    def _age_now(self, report: TeamReport, cycle: int) -> float:
+        return report.age_s + (cycle - report.cycle) * self.params.cycle_s
+
+    def _fresh_reports(self, reports: Iterable[TeamReport], cycle: int) -> dict[int, TeamReport]:
+        """The latest delivered report per sender, own sent message included, none older than the limit."""
+        latest: dict[int, TeamReport] = {}
+        own = self._own_sent(cycle)
+        for r in [*reports, *([own] if own is not None else [])]:
+            if r.cycle > cycle or not 1 <= r.sender <= self.players:
+                continue
+            if r.sender == self.agent.unum and r is not own:
+                continue  # only our own record stands for us
+            age = self._age_now(r, cycle)
+            if age > self.params.max_report_age_s:
+                continue
+            held = latest.get(r.sender)
+            if held is None or age < self._age_now(held, cycle):
+                latest[r.sender] = r
+        return latest
+
+    def _mates(self, world: WorldModel | None, fresh: dict[int, TeamReport], cycle: int) -> list[PlayerView]:
+        """Teammates: from their messages when heard, else from the own tracker."""
+        views: dict[int, PlayerView] = {}
+        for unum, r in fresh.items():
+            if unum != self.agent.unum:
+                v = PlayerView.from_report(r, self._age_now(r, cycle))
+                if v is not None:
+                    views[unum] = v
+        for est in world.players if world is not None else []:
+            if est.teammate and est.unum != self.agent.unum and est.unum not in views \
+                    and 1 <= est.unum <= self.players and est.age_s <= self.params.max_report_age_s:
+                v = PlayerView.from_estimate(est)
+                if v is not None:
+                    views[est.unum] = v
+        return [views[u] for u in sorted(views)]
+
+    def _agreed_ball(self, fresh: dict[int, TeamReport], own_ball: BallEstimate | None, cycle: int):
+        """The ball everyone computes from the same messages: seen first, then youngest, then lowest sender."""
+        with_ball = [r for r in fresh.values() if r.ball is not None]
+        if with_ball:
+            r = min(with_ball, key=lambda r: (not r.sees_ball, self._age_now(r, cycle), r.sender))
+            return r.ball
+        if own_ball is not None and own_ball.age_s <= self.params.behaviour.ball_memory_s:
+            return (own_ball.x, own_ball.y)
+        return None
+
+    # -- one cycle ----------------------------------------------------------------------------------
+    def step(
+        self,
+        percept: Percept,
+        pose: Pose | None,
+        world: WorldModel | None,
+        reports: Iterable[TeamReport] = (),
+        prediction: BallPrediction | None = None,
+        beamed: bool = False,
+    ) -> Decision:
+        """The decision for ``percept``'s cycle from the own estimates and the heard ``reports``.
+
+        ``reports``: the teammates' reports (e.g. ``TeamChannelAgent.latest().values()``);
+        ignored in ``no-comm``. ``prediction``: the tracker's; computed from
+        the world model's ball when None.
+        """
+        p = self.params
+        cycle = percept.cycle
+        me_unum = self.agent.unum
+        comm = self.profile != Profile.NO_COMM
+        fresh = self._fresh_reports(reports, cycle) if comm else {}
+        ball_est = world.ball if world is not None else None
+        ball_ok = ball_est is not None and ball_est.age_s <= p.behaviour.ball_memory_s
+        ball_view = BallView.from_estimate(ball_est) if ball_ok else None
+        fallen = is_fallen(percept, p.behaviour)
+        me = PlayerView.from_pose(pose, fallen, bool(ball_ok and ball_est.seen)) if pose is not None else None
+        mates = self._mates(world, fresh, cycle)
+
+        # The Hero.
+        vote: Vote | None = None
+        if self.profile == Profile.NEAREST:
+            hero = nearest_hero(me, mates, ball_view.xy) if me is not None and ball_view is not None else None
+            self.election.last_hero = hero
+        else:
+            vote = self.election.vote(me, mates, ball_view) if me is not None else None
+            if self.profile == Profile.VOTING:
+                ballot = votes_from_reports(fresh.values(), cycle, p.cycle_s)
+                if vote is not None and me_unum not in fresh:
+                    # Nothing said yet (the first turn): our unsent vote, quantized as it will be heard.
+                    ballot.append(Vote(me_unum, vote.hero, quantize_weight(vote.weight), 0.0))
+                hero = self.election.elect(ballot)
+            else:
+                hero = self.election.elect([vote] if vote is not None else [])
+
+        # The formation and the roles, on the shared data.
+        agreed = self._agreed_ball(fresh, ball_est, cycle)
+        if agreed is not None:
+            self._last_agreed_ball = agreed
+        kind = self.formations.update(agreed)
+        formation = make_formation(kind, self._last_agreed_ball or (0.0, 0.0), self.field, self.players,
+                                   p.formation)
+        # Shared positions: each player's own, from its latest message. A player not heard yet (the
+        # first turn, or no-comm) is placed where this agent's tracker sees it: only those differ
+        # between agents, and leaving them out would make everyone claim the first slots.
+        positions = {u: r.position for u, r in fresh.items() if r.position is not None}
+        if me_unum not in positions and pose is not None:
+            positions[me_unum] = (pose.x, pose.y)
+        for m in mates:
+            positions.setdefault(m.unum, (m.x, m.y))
+        vectors = {u: r.roles for u, r in fresh.items() if len(r.roles) == self.players}
+        plan = plan_roles(positions, formation, hero, vectors)
+        role = plan.assignment.roles[me_unum - 1]
+        target = plan.assignment.target_of(me_unum)
+
+        if prediction is None and ball_est is not None and len(ball_est.cov) == 16:
+            try:
+                prediction = predict_ball(
+                    np.array([ball_est.x, ball_est.y, ball_est.vx, ball_est.vy]),
+                    np.array(ball_est.cov).reshape(4, 4), BallModel(), self.field,
+                )
+            except TrackerInputError:
+                prediction = None
+        action = decide_action(self.agent, self.field, percept, pose, world, role, target, prediction, p, beamed)
+        return Decision(self.profile, hero, vote, kind, plan.proposal.roles, role, target, action, plan)

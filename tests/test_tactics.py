@@ -1,0 +1,263 @@
+"""The behaviour from the decision (each role) and the per-agent tactic core (each profile)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from shared.field import SIMSPARK_FIELD
+from shared.schemas import AgentId, BallEstimate, Percept, PlayerEstimate, Pose, TeamReport, WorldModel
+from shared.team_message import Role, TeamCodec, TeamMessage
+from services.coordinator.hero_vote import VoteParams
+from services.coordinator.tactics import Decision, Profile, TacticsParams, Tactician, decide_action, own_report
+from services.tracker.prediction import BallPrediction
+
+FIELD = SIMSPARK_FIELD
+P = TacticsParams()
+COV = tuple(np.diag([0.01, 0.01, 0.04, 0.04]).ravel())
+UPRIGHT = (0.0, 0.0, 9.81)
+ON_ITS_BACK = (9.81, 0.0, 0.0)
+
+
+def agent(unum=5, side="left"):
+    return AgentId("Apollo3D", unum, side)
+
+
+def percept(me, cycle=100, mode="PlayOn", acc=UPRIGHT):
+    return Percept(me, cycle, cycle * 0.02, cycle * 0.02, mode, acc_mps2=acc)
+
+
+def pose(me, x, y, theta, cycle=100, confidence=0.9):
+    return Pose(me, cycle, x, y, theta, confidence=confidence)
+
+
+def world(me, ball, players=(), cycle=100, vx=0.0, vy=0.0, seen=True):
+    b = None if ball is None else BallEstimate(ball[0], ball[1], vx, vy, cov=COV, age_s=0.0, seen=seen)
+    return WorldModel(me, cycle, ball=b, players=list(players))
+
+
+def field_velocity(p: Pose, walk):
+    """The walk command's (vx, vy) turned into the field frame."""
+    c, s = math.cos(p.theta), math.sin(p.theta)
+    return np.array([c * walk[0] - s * walk[1], s * walk[0] + c * walk[1]])
+
+
+def angle_between(a, b):
+    return abs(math.remainder(math.atan2(a[1], a[0]) - math.atan2(b[1], b[0]), 2 * math.pi))
+
+
+# --- decide_action: one test per role ---------------------------------------------------------------
+def test_fallen_players_get_up_whatever_their_role():
+    me = agent()
+    for role in (Role.HERO, Role.GOALIE, Role.DEFENDER, Role.UNKNOWN):
+        a = decide_action(me, FIELD, percept(me, acc=ON_ITS_BACK), pose(me, 0, 0, 0), world(me, (1, 0)),
+                          role, (0.0, 0.0))
+        assert a.get_up and a.walk == (0.0, 0.0, 0.0) and a.kick is None
+
+
+def test_hero_behind_and_aligned_near_goal_kicks_toward_goal():
+    me = agent()
+    ball = (10.5, 0.5)
+    aim = math.atan2(-ball[1], FIELD.opponent_goal_x - ball[0])
+    p = pose(me, ball[0] - 0.2 * math.cos(aim), ball[1] - 0.2 * math.sin(aim), aim)
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball), Role.HERO, None)
+    assert a.kick is not None
+    speed, direction = a.kick
+    assert speed > 0 and abs(direction) < 1e-6
+
+
+def test_hero_kicks_when_the_lane_is_free_and_dribbles_round_a_blocker():
+    me = agent()
+    ball = (0.0, 0.0)
+    p = pose(me, -0.2, 0.0, 0.0)
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball), Role.HERO, None)
+    assert a.kick is not None and abs(a.kick[1]) < 1e-6
+    # An opponent 1.5 m ahead in the kick's lane: dribble (walk through the ball along the aim).
+    blocker = PlayerEstimate("Other", 9, False, 1.5, 0.2)
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball, [blocker]), Role.HERO, None)
+    assert a.kick is None and a.walk[0] > 0.3 and abs(a.walk[1]) < 0.05
+    # Beside the lane or behind the ball it does not count; near the goal the Hero always shoots.
+    aside = PlayerEstimate("Other", 9, False, 1.5, 1.0)
+    assert decide_action(me, FIELD, percept(me), p, world(me, ball, [aside]), Role.HERO, None).kick is not None
+    ball_near = (10.0, 0.0)
+    p_near = pose(me, 9.8, 0.0, 0.0)
+    blocker_near = PlayerEstimate("Other", 9, False, 11.0, 0.0)
+    a = decide_action(me, FIELD, percept(me), p_near, world(me, ball_near, [blocker_near]), Role.HERO, None)
+    assert a.kick is not None
+
+
+def test_hero_in_front_of_the_ball_walks_round_it_not_through_it():
+    me = agent()
+    ball = (0.0, 0.0)
+    p = pose(me, 2.0, 0.05, math.pi)  # between the ball and the opponent goal, facing the ball
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball), Role.HERO, None)
+    v = field_velocity(p, a.walk)
+    to_ball = np.array(ball) - np.array([p.x, p.y])
+    assert a.kick is None
+    # It heads for a point beside the ball (0.45 m off the aim line), well off the line to the ball.
+    assert angle_between(v, to_ball) > 0.15 or np.hypot(*v) < 1e-9
+    # From beside the ball it goes diagonally behind it, never to the far side.
+    p2 = pose(me, 0.0, 0.45, -math.pi / 2)
+    v2 = field_velocity(p2, decide_action(me, FIELD, percept(me), p2, world(me, ball), Role.HERO, None).walk)
+    assert v2[0] < 0.0
+
+
+def test_hero_waits_away_from_the_ball_in_an_opponent_set_piece():
+    me = agent(side="left")
+    p = pose(me, -0.3, 0.0, 0.0)
+    a = decide_action(me, FIELD, percept(me, mode="KickIn_Right"), p, world(me, (0.0, 0.0)), Role.HERO, None)
+    assert a.kick is None
+    assert field_velocity(p, a.walk)[0] < 0.0  # backs off toward its own goal
+
+
+def test_field_player_walks_to_its_slot_facing_the_ball_and_stops_there():
+    me = agent()
+    target = (-5.0, 3.0)
+    p = pose(me, -8.0, 3.0, 0.0)
+    a = decide_action(me, FIELD, percept(me), p, world(me, (5.0, -2.0)), Role.DEFENDER, target)
+    v = field_velocity(p, a.walk)
+    assert v[0] > 0.3 and abs(v[1]) < 0.05 and a.kick is None
+    # At the slot: no more walking, only turning toward the ball.
+    p_at = pose(me, -5.05, 3.0, math.pi / 2)
+    a = decide_action(me, FIELD, percept(me), p_at, world(me, (5.0, -2.0)), Role.DEFENDER, target)
+    assert a.walk[:2] == (0.0, 0.0) and a.walk[2] < 0.0  # the ball is to the right
+
+
+def test_field_player_goes_round_the_ball_on_its_way():
+    me = agent()
+    p = pose(me, -3.0, 0.0, 0.0)
+    a = decide_action(me, FIELD, percept(me), p, world(me, (0.0, 0.0)), Role.MIDFIELDER, (3.0, 0.0))
+    v = field_velocity(p, a.walk)
+    assert abs(v[1]) > 0.1  # not straight through the ball
+
+
+def test_goalie_moves_to_the_predicted_crossing_clamped_to_the_goal_mouth():
+    me = agent(1)
+    p = pose(me, FIELD.own_goal_x + P.goalie_line_offset_m, 0.0, 0.0)
+    ball = (-8.0, 2.0)
+    slot = (FIELD.own_goal_x + 0.5, 0.2)
+
+    def prediction(cross_y):
+        return BallPrediction(-20.0, cross_y, 1.0, True, 0.8, cross_y, 0.1)
+
+    post = FIELD.goal_half_width - P.goalie_post_margin_m
+    for cross_y, expected_y in ((0.6, 0.6), (1.3, post), (-1.3, -post)):
+        a = decide_action(me, FIELD, percept(me), p, world(me, ball), Role.GOALIE, slot, prediction(cross_y))
+        v = field_velocity(p, a.walk)
+        assert np.sign(v[1]) == np.sign(expected_y) and abs(v[0]) < 0.05  # steps sideways
+        assert a.walk[2] > 0.0  # keeps turning to face the ball (up and to the left)
+    # A crossing far wide of the goal does not pull it out: it holds its slot.
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball), Role.GOALIE, slot, prediction(6.0))
+    v = field_velocity(p, a.walk)
+    assert v[0] > 0.0 and v[1] > 0.0  # toward the slot (-14.5, 0.2)
+
+
+def test_beam_modes_use_the_skeleton_beam():
+    me = agent(3)
+    a = decide_action(me, FIELD, percept(me, mode="BeforeKickOff"), None, None, Role.DEFENDER, None)
+    assert a.beam is not None
+
+
+def test_no_ball_means_search():
+    me = agent()
+    a = decide_action(me, FIELD, percept(me), pose(me, 0, 0, 0), world(me, None), Role.FORWARD, (1.0, 1.0))
+    assert a.walk[:2] == (0.0, 0.0) and a.walk[2] != 0.0
+
+
+# --- the Tactician: profiles -------------------------------------------------------------------------
+CODEC = TeamCodec(FIELD)
+
+
+def heard(listener, sender, position, ball, vote=None, weight=0.0, cycle=99, sees_ball=True, roles=None):
+    """A teammate's report as the channel delivers it (quantized by the codec)."""
+    msg = CODEC.decode(CODEC.encode(TeamMessage(
+        sender=sender, sees_ball=sees_ball, ball=ball, position=position, position_confident=True,
+        roles=roles or (Role.UNKNOWN,) * 11, vote_hero=vote, vote_weight=weight,
+    )))
+    return TeamReport(listener, cycle, sender, 0.02, msg.fallen, msg.sees_ball, msg.position_confident, msg.ball,
+                      msg.position, [int(r) for r in msg.roles], msg.vote_hero, msg.vote_weight, msg.slot_counter)
+
+
+def test_voting_follows_the_team_tally_not_the_own_opinion():
+    me = agent(5)
+    ball = (0.0, 0.0)
+    # I am nearest, but four teammates vote for 7 with high weight.
+    reports = [heard(me, u, (-3.0 + u * 0.1, 2.0 * (u - 4)), ball, vote=7, weight=0.9) for u in (2, 3, 4, 7)]
+    t = Tactician(me, FIELD, profile="voting")
+    d = t.step(percept(me), pose(me, -0.4, 0.0, 0.0), world(me, ball), reports)
+    assert isinstance(d, Decision)
+    assert d.vote.hero == 5  # my own opinion
+    assert d.hero == 7 and d.role != Role.HERO
+    assert d.proposal[6] == Role.HERO and d.proposal.count(Role.HERO) == 1
+    assert d.target is not None
+
+
+def test_nearest_profile_ignores_votes():
+    me = agent(5)
+    ball = (0.0, 0.0)
+    reports = [heard(me, u, (-3.0, 2.0 * (u - 4)), ball, vote=7, weight=0.9) for u in (2, 3, 4, 7)]
+    d = Tactician(me, FIELD, profile=Profile.NEAREST).step(percept(me), pose(me, -0.4, 0.0, 0.0),
+                                                           world(me, ball), reports)
+    assert d.hero == 5 and d.role == Role.HERO and d.vote is None
+
+
+def test_no_comm_ignores_messages():
+    me = agent(5)
+    ball = (0.0, 0.0)
+    reports = [heard(me, u, (-0.3, 0.1), ball, vote=u, weight=0.9) for u in (2, 3, 4)]
+    d = Tactician(me, FIELD, profile="no-comm").step(percept(me), pose(me, -0.4, 0.0, 0.0), world(me, ball),
+                                                     reports)
+    assert d.hero == 5 and d.role == Role.HERO  # the heard players right behind the ball do not exist for it
+
+
+def test_goalie_profile_roles():
+    me = agent(1)
+    ball = (3.0, 1.0)
+    d = Tactician(me, FIELD).step(percept(me), pose(me, -14.5, 0.0, 0.0), world(me, ball), [])
+    assert d.role == Role.GOALIE and d.hero != 1 and d.vote is None  # alone, ball outside its area: no vote
+
+
+def test_two_agents_hearing_the_same_messages_agree_on_hero_and_slots():
+    """Agents 3 and 4 of an 11-player team, each with its own sent message and the other's as heard."""
+    ball = (2.0, 1.0)
+    a3, a4 = agent(3), agent(4)
+    tacticians = {3: Tactician(a3, FIELD), 4: Tactician(a4, FIELD)}
+    poses = {3: (1.0, 3.0), 4: (1.2, -2.0)}
+    others = {u: (-6.0 + u, 4.0 * math.sin(u)) for u in (1, 2, 5, 6, 7, 8, 9, 10, 11)}
+    sent, decisions = {}, {}
+    # Cycle 100: each says its message (as the codec carries it); heard by everyone at 101.
+    for u, t in tacticians.items():
+        me = t.agent
+        d = t.step(percept(me, 100), pose(me, *poses[u], 0.0, 100), world(me, ball, cycle=100), [])
+        msg = CODEC.decode(CODEC.encode(TeamMessage(
+            sender=u, sees_ball=True, ball=ball, position=poses[u], position_confident=True,
+            roles=d.proposal, vote_hero=d.vote.hero, vote_weight=d.vote.weight)))
+        t.remember_sent(msg, 100)
+        sent[u] = msg
+    for u, t in tacticians.items():
+        me = t.agent
+        other = 4 if u == 3 else 3
+        reports = [heard(me, s, xy, ball, cycle=101) for s, xy in others.items()]
+        reports.append(own_report(me, sent[other], 100))  # the other's message as heard
+        # Each agent's own estimates differ (its own pose is fresher than its message, its ball noisier).
+        d = t.step(percept(me, 102), pose(me, poses[u][0] + 0.03, poses[u][1], 0.1, 102),
+                   world(me, (ball[0] + 0.02 * u, ball[1]), cycle=102), reports)
+        decisions[u] = d
+    d3, d4 = decisions[3], decisions[4]
+    assert d3.hero == d4.hero is not None
+    assert d3.plan.assignment.slots == d4.plan.assignment.slots
+    assert d3.target != d4.target
+    slots = [s for s in d3.plan.assignment.slots if s is not None]
+    assert len(slots) == len(set(slots))
+
+
+def test_remember_sent_joins_the_data_only_when_the_teammates_hear_it():
+    me = agent(4)
+    t = Tactician(me, FIELD, params=TacticsParams(vote=VoteParams()))
+    msg = TeamMessage(sender=4, ball=(1.0, 1.0), position=(0.0, 0.0), vote_hero=9, vote_weight=0.9)
+    t.remember_sent(msg, 100)
+    assert t._own_sent(100) is None and t._own_sent(101).vote_hero == 9
+    with pytest.raises(ValueError):
+        t.remember_sent(TeamMessage(sender=3), 100)
