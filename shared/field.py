@@ -26,7 +26,9 @@ __all__ = [
     "LineSegment",
     "FieldModel",
     "SIMSPARK_FIELD",
+    "RCSSSERVERMJ_FIELDS",
     "field_by_name",
+    "rcssservermj_markers_from_package",
 ]
 
 
@@ -265,12 +267,177 @@ def _simspark_field() -> FieldModel:
 
 SIMSPARK_FIELD: FieldModel = _simspark_field()
 
-_FIELDS = {"simspark": SIMSPARK_FIELD}
+
+# --- rcssservermj (the MuJoCo league server, PyPI rcsssmj 0.2.1) ---------------
+
+
+@dataclass(frozen=True, slots=True)
+class _MjFieldRules:
+    """The numbers of one rcsssmj field version (``rcsssmj.games.soccer.soccer_fields``), metres.
+
+    ``goalie_area`` and ``penalty_area`` are (depth from the goal line,
+    width) as the rule book gives them; ``penalty_spot`` is the spot's
+    distance from the goal line.
+    """
+
+    version: str  # the server's --field value
+    length: float
+    width: float
+    goal_width: float
+    goal_depth: float
+    goal_height: float
+    goalie_area: tuple[float, float]
+    penalty_area: tuple[float, float]
+    penalty_spot: float
+    centre_circle_radius: float
+    border: float
+    players_per_team: int
+
+
+# The two fields of rcsssmj 0.2.1 (FIFA7vs7SoccerField, FIFASoccerField);
+# tests/test_mujoco_percept.py checks them against the installed package.
+_MJ_RULES = {
+    "rcssservermj_7v7": _MjFieldRules(
+        "fifa7vs7", 55.0, 36.0, 3.66, 1.0, 1.83, (4.0, 7.3), (9.0, 16.5), 7.32, 5.5, 3.0, 7
+    ),
+    "rcssservermj_fifa": _MjFieldRules(
+        "fifa", 105.0, 68.0, 7.32, 1.6, 2.44, (5.5, 18.32), (16.5, 40.32), 11.0, 9.15, 3.0, 11
+    ),
+}
+
+#: The ball of rcssservermj (a sphere of radius 0.11 m in the world model).
+_MJ_BALL_RADIUS = 0.11
+
+
+def _mj_markers_by_rule(rules: _MjFieldRules) -> tuple[Landmark, ...]:
+    """The field markers as rcsssmj 0.2.1 places them (``SoccerSimulation._create_world``).
+
+    Used only when the package is not installed. Names: the first letter is
+    the junction kind (l, t, x: L-, T-, X-junction; p penalty spot; g goal
+    post top), then l/r/c for the left/right goal or the centre, u/l for
+    +y/-y, and the feature (f field, c circle, pm penalty mark, p post,
+    ga goalie area, pa penalty area). The server uses the *full* area
+    widths where half widths were meant, so the ``*ga``/``*pa`` markers
+    lie at y = +-width, not +-width/2 (on the FIFA field the penalty-area
+    ones are even off the field): these are the points the server reports.
+    """
+    hx, hy = rules.length / 2, rules.width / 2
+    gy, gz = rules.goal_width / 2, rules.goal_height
+    spot_x = hx - rules.penalty_spot
+    ga_x, ga_y = hx - rules.goalie_area[0], rules.goalie_area[1]
+    pa_x, pa_y = hx - rules.penalty_area[0], rules.penalty_area[1]
+    table = [
+        ("l_luf", -hx, hy, 0.0), ("l_llf", -hx, -hy, 0.0),
+        ("l_ruf", hx, hy, 0.0), ("l_rlf", hx, -hy, 0.0),
+        ("t_cuf", 0.0, hy, 0.0), ("t_clf", 0.0, -hy, 0.0),
+        ("x_cuc", 0.0, rules.centre_circle_radius, 0.0),
+        ("x_clc", 0.0, -rules.centre_circle_radius, 0.0),
+        ("p_lpm", -spot_x, 0.0, 0.0), ("p_rpm", spot_x, 0.0, 0.0),
+        ("g_lup", -hx, gy, gz), ("g_llp", -hx, -gy, gz),
+        ("g_rup", hx, gy, gz), ("g_rlp", hx, -gy, gz),
+        ("l_luga", -ga_x, ga_y, 0.0), ("l_llga", -ga_x, -ga_y, 0.0),
+        ("l_ruga", ga_x, ga_y, 0.0), ("l_rlga", ga_x, -ga_y, 0.0),
+        ("t_luga", -hx, ga_y, 0.0), ("t_llga", -hx, -ga_y, 0.0),
+        ("t_ruga", hx, ga_y, 0.0), ("t_rlga", hx, -ga_y, 0.0),
+        ("l_lupa", -pa_x, pa_y, 0.0), ("l_llpa", -pa_x, -pa_y, 0.0),
+        ("l_rupa", pa_x, pa_y, 0.0), ("l_rlpa", pa_x, -pa_y, 0.0),
+        ("t_lupa", -hx, pa_y, 0.0), ("t_llpa", -hx, -pa_y, 0.0),
+        ("t_rupa", hx, pa_y, 0.0), ("t_rlpa", hx, -pa_y, 0.0),
+    ]
+    return tuple(Landmark(n, x, y, z, _mj_marker_kind(n)) for n, x, y, z in table)
+
+
+def _mj_marker_kind(name: str) -> str:
+    return "goalpost" if name.startswith("g_") else "marker"
+
+
+def rcssservermj_markers_from_package(version: str) -> tuple[Landmark, ...] | None:
+    """The field markers the installed rcsssmj really uses, None when it is not installed.
+
+    ``version`` is the server's field version (``"fifa7vs7"``, ``"fifa"``).
+    Builds the package's own world (``SoccerSimulation._create_world``,
+    no physics) and reads its ``<name>-vismarker`` sites, the points its
+    vision perceptor reports; the ball's site ``B`` is not a landmark.
+    Costs the import of mujoco (about 1 s) the first time.
+    """
+    try:
+        from rcsssmj.games.soccer.sim.soccer_sim import SoccerSimulation
+        from rcsssmj.games.soccer.soccer_fields import create_soccer_field
+    except ImportError:
+        return None
+    world = SoccerSimulation(field=create_soccer_field(version))._create_world()
+    if world is None:
+        raise RuntimeError(f"rcsssmj could not build its soccer world for field {version!r}")
+    suffix = "-vismarker"
+    markers = []
+    for site in world.sites:
+        if site.name.endswith(suffix) and site.name != "B" + suffix:
+            name = site.name[: -len(suffix)]
+            x, y, z = (float(v) for v in site.pos)
+            markers.append(Landmark(name, x, y, z, _mj_marker_kind(name)))
+    return tuple(markers)
+
+
+def _rcssservermj_field(name: str) -> FieldModel:
+    """An rcssservermj field: markers from the installed package, else by the package's rules.
+
+    Painted lines (touch and goal lines, halfway line, rule-book goalie and
+    penalty areas) are given for drawing and planning only: the server
+    reports no lines.
+    """
+    rules = _MJ_RULES[name]
+    markers = rcssservermj_markers_from_package(rules.version) or _mj_markers_by_rule(rules)
+    hx, hy = rules.length / 2, rules.width / 2
+    lines = [
+        LineSegment("touch_left", -hx, hy, hx, hy),
+        LineSegment("touch_right", -hx, -hy, hx, -hy),
+        LineSegment("goal_line_L", -hx, -hy, -hx, hy),
+        LineSegment("goal_line_R", hx, -hy, hx, hy),
+        LineSegment("halfway", 0.0, -hy, 0.0, hy),
+    ]
+    for area, (depth, width) in (("goalie", rules.goalie_area), ("penalty", rules.penalty_area)):
+        fx, ay = hx - depth, width / 2
+        for side, sign in (("L", -1.0), ("R", 1.0)):
+            lines += [
+                LineSegment(f"{area}_front_{side}", sign * fx, -ay, sign * fx, ay),
+                LineSegment(f"{area}_side_{side}1", sign * hx, ay, sign * fx, ay),
+                LineSegment(f"{area}_side_{side}2", sign * hx, -ay, sign * fx, -ay),
+            ]
+    return FieldModel(
+        name=name,
+        length=rules.length,
+        width=rules.width,
+        goal_width=rules.goal_width,
+        goal_depth=rules.goal_depth,
+        goal_height=rules.goal_height,
+        penalty_depth=rules.penalty_area[0],
+        penalty_width=rules.penalty_area[1],
+        centre_circle_radius=rules.centre_circle_radius,
+        ball_radius=_MJ_BALL_RADIUS,
+        players_per_team=rules.players_per_team,
+        landmarks=markers,
+        lines=tuple(lines),
+        margin=rules.border,
+    )
+
+
+#: rcssservermj's fields by our name; the server's ``--rules ssim`` (its default)
+#: plays on "rcssservermj_7v7", ``--rules fifa`` on "rcssservermj_fifa".
+RCSSSERVERMJ_FIELDS = tuple(_MJ_RULES)
+
+_FIELDS: dict[str, FieldModel] = {"simspark": SIMSPARK_FIELD}
 
 
 def field_by_name(name: str) -> FieldModel:
-    """The field model called ``name`` (``"simspark"``; more come with the rcssservermj fields)."""
-    try:
-        return _FIELDS[name]
-    except KeyError:
-        raise ValueError(f"unknown field {name!r}; known: {', '.join(sorted(_FIELDS))}") from None
+    """The field model called ``name``: ``"simspark"``, ``"rcssservermj_7v7"`` or ``"rcssservermj_fifa"``.
+
+    The rcssservermj fields are built on first use (reading the installed
+    rcsssmj package's markers when it is there) and cached.
+    """
+    model = _FIELDS.get(name)
+    if model is None:
+        if name not in _MJ_RULES:
+            known = ", ".join(sorted({*_FIELDS, *_MJ_RULES}))
+            raise ValueError(f"unknown field {name!r}; known: {known}")
+        model = _FIELDS[name] = _rcssservermj_field(name)
+    return model
