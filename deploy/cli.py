@@ -126,8 +126,8 @@ def cmd_game(args: argparse.Namespace) -> int:
 
     setup_logging("warning")
     teams = [
-        {"name": args.team, "side": "left", "players": args.players},
-        {"name": args.opponent, "side": "right", "players": args.players},
+        {"name": args.team, "side": "left", "players": args.players, "profile": args.profile},
+        {"name": args.opponent, "side": "right", "players": args.players, "profile": args.opponent_profile},
     ]
     plan = _plan_from_args(args, teams)
     summary = asyncio.run(run_game(plan))
@@ -140,7 +140,7 @@ def cmd_team(args: argparse.Namespace) -> int:
     from shared.service import setup_logging
 
     setup_logging("warning")
-    plan = _plan_from_args(args, [{"name": args.team, "side": "left", "players": args.players}])
+    plan = _plan_from_args(args, [{"name": args.team, "side": "left", "players": args.players, "profile": args.profile}])
     summary = asyncio.run(run_game(plan))
     print_summary(summary, args.json)
     return 130 if summary.get("interrupted") else 0
@@ -180,10 +180,13 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--run-dir", help="where logs and summary.json go (default runs/<time>-seed<seed>)")
         p.add_argument("--json", action="store_true", help="print the summary as JSON on the last line of stdout")
         p.add_argument("--config", help="TOML file with [game], [simulator], [services.<name>] tables")
+        p.add_argument("--profile", default="voting", choices=["voting", "nearest", "no-comm", "skeleton"],
+                       help="our coordinator's profile (default voting: the paper's Hero vote)")
 
     p = sub.add_parser("game", help="a full game on the embedded server, with its report")
     game_args(p)
     p.add_argument("--opponent", default="Opponent", help="the other team's name (same code)")
+    p.add_argument("--opponent-profile", default="voting", choices=["voting", "nearest", "no-comm", "skeleton"])
     p.set_defaults(func=cmd_game)
 
     p = sub.add_parser("team", help="one team against a server someone else started")

@@ -48,6 +48,8 @@ class TeamPlan:
     name: str
     side: str
     players: int = 11
+    #: the coordinator's profile: voting, nearest, no-comm or skeleton
+    profile: str = "voting"
 
 
 @dataclass
@@ -238,7 +240,7 @@ def process_specs(plan: GamePlan, router: str, server_url: str, embedded_ports: 
                 },
                 "localizer": {"seed": plan.seed, **plan.service_settings.get("localizer", {})},
                 "tracker": dict(plan.service_settings.get("tracker", {})),
-                "coordinator": dict(plan.service_settings.get("coordinator", {})),
+                "coordinator": {"profile": team.profile, **plan.service_settings.get("coordinator", {})},
             }
             ident = ["--team", team.name, "--unum", str(unum)]
             if plan.layout == "process-per-agent":
@@ -367,6 +369,7 @@ def build_summary(
         exp = expected[team.name]
         summary["teams"][side] = {
             "name": team.name,
+            "profile": team.profile,
             "players_connected": connected,
             "goals": goals,
             "services": {

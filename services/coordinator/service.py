@@ -26,7 +26,11 @@ from shared.service import Service
 from shared.team_message import Role
 
 from services.coordinator.skeleton_behaviour import BEAM_MODES, BehaviourParams, decide, is_fallen
+from services.coordinator.tactics import Profile, Tactician
 from services.coordinator.team_channel import TeamChannelAgent
+
+#: "skeleton": the walking skeleton's behaviour; the others are the tactic layer's profiles
+PROFILES = ("voting", "nearest", "no-comm", "skeleton")
 
 
 @dataclass
@@ -35,8 +39,15 @@ class CoordinatorSettings:
     unum: int = 1
     field: str = "simspark"
     estimate_timeout_s: float = 0.5
-    #: speak on the team channel in the agent's slot ("no-comm" profiles turn it off)
-    team_channel: bool = True
+    #: "voting" (the paper: weighted Hero vote over the team channel), "nearest" (each agent
+    #: is Hero when it believes itself nearest), "no-comm" (no messages at all) or "skeleton"
+    profile: str = "voting"
+    #: team size the formations are made for (0: the field's)
+    players: int = 0
+
+    def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ValueError(f"profile must be one of {', '.join(PROFILES)}, not {self.profile!r}")
 
 
 class CoordinatorService(Service):
@@ -51,6 +62,9 @@ class CoordinatorService(Service):
         self._worlds: ByCycle[WorldModel] = ByCycle()
         self._last_beam_cycle: int | None = None
         self._channel: TeamChannelAgent | None = None
+        self._tactician: Tactician | None = None
+        self._last_vote = None
+        self._last_proposal = None
 
     def _channel_for(self, percept: Percept) -> TeamChannelAgent:
         if self._channel is None or self._channel.agent != percept.agent:
@@ -67,12 +81,24 @@ class CoordinatorService(Service):
         self.count("reports_published")
         self.reports_pub.put(report)
 
+    def _tactician_for(self, percept: Percept) -> Tactician:
+        if self._tactician is None or self._tactician.agent != percept.agent:
+            players = self.settings.players or None
+            self._tactician = Tactician(
+                percept.agent, self.field.in_team_frame(percept.agent.side), players, Profile(self.settings.profile)
+            )
+        return self._tactician
+
     def _speak(self, percept: Percept, pose: Pose | None, world: WorldModel | None) -> None:
         channel = self._channel_for(percept)
         if not channel.schedule.may_speak(percept.agent.unum, percept.cycle):
             return
         ball = world.ball if world is not None else None
-        roles = [Role.GOALIE if u == 1 else Role.UNKNOWN for u in range(1, channel.schedule.players + 1)]
+        if self._last_proposal is not None:
+            roles = list(self._last_proposal)
+        else:
+            roles = [Role.GOALIE if u == 1 else Role.UNKNOWN for u in range(1, channel.schedule.players + 1)]
+        vote = self._last_vote
         try:
             text = channel.compose(
                 percept.cycle,
@@ -81,8 +107,8 @@ class CoordinatorService(Service):
                 bool(ball is not None and ball.seen),
                 is_fallen(percept, self.params),
                 roles,
-                None,
-                0.0,
+                vote.hero if vote is not None else None,
+                vote.weight if vote is not None else 0.0,
             )
         except ValueError as exc:
             self.count("compose_errors")
@@ -91,6 +117,9 @@ class CoordinatorService(Service):
         if text is not None:
             self.say_pub.put(Say(percept.agent, percept.cycle, text))
             self.count("says")
+            if self._tactician is not None:
+                # Our own message counts for us from when the teammates hear it, as they hear it.
+                self._tactician.remember_sent(channel.codec.decode(text), percept.cycle)
 
     async def main(self) -> None:
         s = self.settings
@@ -116,12 +145,20 @@ class CoordinatorService(Service):
                 self._last_beam_cycle is not None
                 and percept.cycle - self._last_beam_cycle < self.params.beam_settle_cycles
             )
-            action = decide(percept.agent, field, percept, pose, world, self.params, beamed=settled)
+            if s.profile == "skeleton":
+                action = decide(percept.agent, field, percept, pose, world, self.params, beamed=settled)
+            else:
+                reports = self._channel_for(percept).latest().values() if s.profile != "no-comm" else ()
+                decision = self._tactician_for(percept).step(percept, pose, world, reports, beamed=settled)
+                action = decision.action
+                self._last_vote = decision.vote
+                self._last_proposal = decision.proposal
+                self.gauges["hero"] = float(decision.hero or 0)
             if percept.play_mode not in BEAM_MODES:
                 self._last_beam_cycle = None
             elif action.beam is not None:
                 self._last_beam_cycle = percept.cycle
             action_pub.put(action)
             self.count("actions_published")
-            if s.team_channel:
+            if s.profile != "no-comm":
                 self._speak(percept, pose, world)
