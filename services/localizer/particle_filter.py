@@ -29,8 +29,9 @@ Per percept (one server cycle, :meth:`Localizer.update`):
    and hypotheses (:mod:`~services.localizer.sensor_reset`); two such frames
    in a row count as a kidnap and reset the filter from the view. Below
    ``doubt_explained``, a search for a pose ``doubt_gap`` nats better does
-   the same. Play-mode changes and get-ups (the referee may have moved the
-   agent) count as a bad frame.
+   the same. Play-mode changes (the referee may have moved the agent) count
+   as a bad frame; a fall widens the estimate by ``fall_xy_sd`` /
+   ``fall_theta_sd`` instead, since it moves the body but is no kidnap.
 
 The confidence is the probability that the estimate is within ``vouch_xy``
 (0.05 m) and ``vouch_theta`` (1 deg) of the truth: the probability of the
@@ -159,6 +160,10 @@ class LocalizerParams:
     dz_walk_moving: float = 0.02
     #: torso tilt from vertical beyond which the robot counts as fallen (no vision update)
     fallen_tilt: float = math.radians(45.0)
+    #: what a fall moves the body by, unseen by the odometry (sd, m and rad): the estimate's
+    #: uncertainty grows by it when a fall is detected, so confidence drops while the robot is down
+    fall_xy_sd: float = 0.15
+    fall_theta_sd: float = math.radians(10.0)
     hypotheses: HypothesisSettings = HypothesisSettings()
     #: a particle mode this heavy that no hypothesis covers becomes one
     pf_birth_mass: float = 0.3
@@ -408,15 +413,21 @@ class Localizer:
         self._diffusion_var = (0.0, 0.0)
 
     def _watch_events(self, percept: Percept) -> None:
-        """Play-mode changes and get-ups may come with a repositioning: suspect a kidnap."""
+        """Play-mode changes may come with a repositioning (suspect a kidnap); a fall widens the estimate."""
         if self._play_mode is not None and percept.play_mode != self._play_mode:
             self._suspect = True
         self._play_mode = percept.play_mode
         ax, ay, az = percept.acc_mps2
         norm = math.sqrt(ax * ax + ay * ay + az * az)
         fallen = norm > 1.0 and math.acos(max(-1.0, min(1.0, az / norm))) > self.params.fallen_tilt
-        if self._fallen and not fallen:
-            self._suspect = True
+        if fallen and not self._fallen:
+            # A fall (a push, a collision) moves the body by an amount the odometry does not see.
+            # It is not a kidnap: widen the estimate and let the next frames pull it back. (Treating
+            # the get-up as a suspected kidnap let a reset lock onto the mirror pose in crowded games.)
+            var_xy = self.params.fall_xy_sd**2
+            var_th = self.params.fall_theta_sd**2
+            self._diffusion_var = (self._diffusion_var[0] + var_xy, self._diffusion_var[1] + var_th)
+            self._hypotheses.diffuse(np.diag([var_xy, var_xy, var_th]), 0.0)
         self._fallen = fallen
 
     # --- observation ----------------------------------------------------------------------------
