@@ -3,7 +3,8 @@
 Subcommands: ``game`` (a full game on the embedded server), ``server`` (the
 embedded server alone), ``team`` (one team against a server someone else
 started), ``service <name>`` (one service, or ``agent`` for all of one agent
-in one process), ``router`` (a Zenoh router), ``bench <name>``, ``replay``.
+in one process), ``router`` (a Zenoh router), ``bench <name>``, ``replay``, ``experiment hero``
+(seeded games of the coordinator's profiles).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import argparse
 import asyncio
 import importlib
 import json
+import signal
 import sys
 from typing import Any
 
@@ -166,6 +168,12 @@ def cmd_replay(args: argparse.Namespace, rest: list[str]) -> int:
     return int(module.main(rest) or 0)
 
 
+def cmd_experiment(args: argparse.Namespace, rest: list[str]) -> int:
+    from deploy.experiment import main as experiment_main
+
+    return int(experiment_main([args.which, *rest]) or 0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="apollo3d", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -203,7 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_server)
 
     p = sub.add_parser("service", help="run one service (or 'agent': all of one agent in one process)")
-    p.add_argument("name", help="agent_io, localizer, tracker, coordinator, simulator, or agent")
+    p.add_argument("name", help="agent_io, localizer, tracker, coordinator, simulator, channel_emulator, observer, "
+                                "or agent")
     p.add_argument("--team")
     p.add_argument("--unum", type=int)
     _add_common(p)
@@ -222,10 +231,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="run a core offline over recorded perceptions", add_help=False)
     p.add_argument("what", choices=["localization", "tracking"])
     p.set_defaults(func=None, passthrough=cmd_replay)
+    p = sub.add_parser("experiment", help="seeded games of the coordinator's profiles (hero: the Hero vote)",
+                       add_help=False)
+    p.add_argument("which", help="hero")
+    p.set_defaults(func=None, passthrough=cmd_experiment)
     return parser
 
 
+def _terminate_early(signum, _frame) -> None:
+    # A SIGTERM before the event loop installs its own handlers (while importing, say): a clean exit.
+    raise SystemExit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
+    signal.signal(signal.SIGTERM, _terminate_early)
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args, rest = parser.parse_known_args(argv)
