@@ -4,8 +4,15 @@ What runs, each in its own process group, logs in ``<run_dir>/logs``:
 
 * a Zenoh router (``apollo3d router``): every service is a client of it;
 * the embedded server (``apollo3d server``), unless a server URL is given;
+* per team: its channel emulator and its observer (``apollo3d service
+  channel_emulator|observer --team T``);
 * per agent: agent_io, localizer, tracker, coordinator (``apollo3d service
   <name>``), or all four in one process with ``layout = "process-per-agent"``.
+
+The summary's ``teams.<side>.hero`` (and our team's at the top level,
+``hero``): the ground-truth Hero figures of :mod:`deploy.evaluation` and the
+observer's ``role_conflicts`` (conflict onsets in PlayOn) and
+``agreement_s`` (median agreement episode, seconds).
 
 The deploy waits for every service's liveliness token, restarts a crashed
 process with backoff (counted), prints a one-line live status, and at the end
@@ -41,6 +48,8 @@ from deploy.supervisor import ProcessSpec, Supervisor
 log = logging.getLogger("deploy.game")
 
 LAYOUTS = ("process-per-service", "process-per-agent")
+#: one of each per team
+TEAM_SERVICES = ("channel_emulator", "observer")
 
 
 @dataclass
@@ -188,7 +197,7 @@ def expected_alive(plan: GamePlan, embedded: bool) -> dict[str, list[str]]:
     for team in plan.teams:
         out[team.name] = [
             keys.agent_alive(team.name, unum, svc) for unum in range(1, team.players + 1) for svc in AGENT_SERVICES
-        ] + [keys.team_alive(team.name, "channel_emulator")]
+        ] + [keys.team_alive(team.name, svc) for svc in TEAM_SERVICES]
     return out
 
 
@@ -223,6 +232,14 @@ def process_specs(plan: GamePlan, router: str, server_url: str, embedded_ports: 
                 f"{team.name}-channel",
                 _cli("service", "channel_emulator", *common, "--team", team.name, *_sets(channel)),
                 alive_keys=[keys.team_alive(team.name, "channel_emulator")],
+            )
+        )
+        specs.append(
+            ProcessSpec(
+                f"{team.name}-observer",
+                _cli("service", "observer", *common, "--team", team.name,
+                     *_sets(dict(plan.service_settings.get("observer", {})))),
+                alive_keys=[keys.team_alive(team.name, "observer")],
             )
         )
     for team in plan.teams:
@@ -328,6 +345,22 @@ def channel_summary(status: ServiceStatus) -> dict[str, Any]:
     }
 
 
+def hero_summary(mon: GameMonitor, team: TeamPlan) -> dict[str, Any]:
+    """A team's Hero figures: measured from the truth, plus its observer's conflicts and agreement time."""
+    out: dict[str, Any] = mon.evaluator.hero_summary(team.side)
+    observer = mon.status.get(keys.team_status(team.name, "observer"))
+    c = observer.counters if observer is not None else {}
+    g = observer.gauges if observer is not None else {}
+    # None: no observer status arrived (not: no conflict)
+    out["role_conflicts"] = c.get("role_conflicts", 0) if observer is not None else None
+    out["role_conflict_cycles"] = c.get("role_conflict_cycles", 0) if observer is not None else None
+    median = g.get("agreement_median_s")
+    out["agreement_s"] = round(median, 4) if median is not None else None
+    out["agreement_episodes"] = c.get("agreement_episodes", 0)
+    out["agreed_fraction"] = round(g["agreed_fraction"], 5) if "agreed_fraction" in g else None
+    return out
+
+
 def build_summary(
     plan: GamePlan,
     mon: GameMonitor,
@@ -385,6 +418,7 @@ def build_summary(
             "decision_timeouts": _sum_counter(io, "decision_timeouts"),
             "late_actions": _sum_counter(io, "late_actions"),
         }
+        summary["teams"][side]["hero"] = hero_summary(mon, team)
         channel = mon.status.get(keys.team_status(team.name, "channel_emulator"))
         if channel is not None:
             summary["teams"][side]["channel"] = channel_summary(channel)
@@ -392,6 +426,8 @@ def build_summary(
     if "channel" in left:
         # Our team's channel figures at the top level (the issue's `channel.*` keys).
         summary["channel"] = left["channel"]
+    if "hero" in left:
+        summary["hero"] = left["hero"]
     summary.update(mon.evaluator.summary())
     summary["bad_payloads"] = mon.bad_payloads
     sim = mon.status.get(keys.game_status("simulator"))

@@ -51,6 +51,12 @@ def _channel_emulator():
     return ChannelEmulatorService, ChannelEmulatorSettings
 
 
+def _observer():
+    from services.coordinator.observer import ObserverService, ObserverSettings
+
+    return ObserverService, ObserverSettings
+
+
 def _simulator():
     from services.simulator.server import SimulatorService, SimulatorSettings
 
@@ -67,6 +73,9 @@ SERVICES: dict[str, ServiceEntry] = {
         ServiceEntry("simulator", "game", _simulator, "the embedded SimSpark-compatible server"),
         ServiceEntry(
             "channel_emulator", "team", _channel_emulator, "the team's say/hear channel (server rules, or a shadow)"
+        ),
+        ServiceEntry(
+            "observer", "team", _observer, "what the team agreed on (Hero beliefs, role conflicts), from its channel"
         ),
     )
 }

@@ -16,6 +16,7 @@ Layout (``<team>`` is the team name, ``<unum>`` the player number)::
     apollo3d/game/channel/<team>/said            a team's accepted says, for the other team's emulator
     apollo3d/<team>/team/status/<svc>            team-wide services (channel emulator, observer)
     apollo3d/<team>/team/alive/<svc>
+    apollo3d/<team>/team/observer                observer -> evaluation tools (TeamAgreement)
     apollo3d/game/clock                          the server's clock and score
     apollo3d/game/truth                          ground truth: evaluation tools only
     apollo3d/game/status/<svc>, game/alive/<svc> game-level services (the simulator)
@@ -157,6 +158,11 @@ def team_status(team: str, service: str) -> str:
 
 def team_alive(team: str, service: str) -> str:
     return f"{ROOT}/{check_team_name(team)}/team/alive/{_svc(service)}"
+
+
+def observer_view(team: str) -> str:
+    """What the team's observer reconstructs each cycle (``TeamAgreement``): read by tools, never by agents."""
+    return f"{ROOT}/{check_team_name(team)}/team/observer"
 
 
 # --- game level -----------------------------------------------------------------------

@@ -51,6 +51,7 @@ __all__ = [
     "GroundTruth",
     "GameClock",
     "ServiceStatus",
+    "TeamAgreement",
 ]
 
 SIDES = ("left", "right")
@@ -425,6 +426,31 @@ class ServiceStatus(Message):
     counters: dict[str, int] = field(default_factory=dict)
     gauges: dict[str, float] = field(default_factory=dict)
     last_error: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class TeamAgreement(Message):
+    """What a team has agreed on in one cycle, as its observer reconstructs it from the channel.
+
+    ``hero_by_agent``: per listener unum (as a string key), the Hero that
+    agent elects from the votes it has heard (0: no Hero). ``heroes_claimed``:
+    how many players' own latest messages name themselves HERO in the roles
+    field. ``role_conflicts``: how many claimed roles do not fit one formation
+    (a second Hero or goalie, more players on a line than any formation has
+    slots). ``agreed``: every listener elects the same Hero (not none).
+    ``agreement_s``: the time the last completed agreement episode took (from
+    a change of any agent's Hero to the first cycle all agree), None before
+    the first.
+    """
+
+    KIND: ClassVar[str] = "team_agreement"
+    team: str
+    cycle: int
+    hero_by_agent: dict[str, int] = field(default_factory=dict)
+    heroes_claimed: int = 0
+    role_conflicts: int = 0
+    agreed: bool = False
+    agreement_s: Optional[float] = None
 
 
 # --- encoding -----------------------------------------------------------------

@@ -236,8 +236,8 @@ def test_ctrl_c_stops_a_game_and_leaves_no_process(tmp_path):
     try:
         deadline = time.monotonic() + 120
         marker = str(run_dir.resolve())
-        # 1 router + 1 server + 2 channel emulators + 2 teams x 2 players x 4 services
-        while len(processes_with_env("APOLLO3D_RUN_DIR", marker)) < 20:
+        # 1 router + 1 server + 2 channel emulators + 2 observers + 2 teams x 2 players x 4 services
+        while len(processes_with_env("APOLLO3D_RUN_DIR", marker)) < 22:
             assert proc.poll() is None, proc.stdout.read().decode()
             assert time.monotonic() < deadline, "the game's processes did not start"
             time.sleep(0.2)
@@ -267,8 +267,8 @@ def test_services_stop_when_their_deploy_is_killed(tmp_path):
     marker = str(run_dir.resolve())
     try:
         deadline = time.monotonic() + 120
-        # 1 router + 1 server + 2 channel emulators + 2 agents
-        while len(processes_with_env("APOLLO3D_RUN_DIR", marker)) < 6:
+        # 1 router + 1 server + 2 channel emulators + 2 observers + 2 agents
+        while len(processes_with_env("APOLLO3D_RUN_DIR", marker)) < 8:
             assert proc.poll() is None and time.monotonic() < deadline, "the game did not start"
             time.sleep(0.2)
         os.kill(proc.pid, signal.SIGKILL)
@@ -372,7 +372,7 @@ def test_team_command_plays_against_a_server_someone_else_started(tmp_path):
         summary = json.loads(out.stdout.strip().splitlines()[-1])
         team = summary["teams"]["left"]
         assert team["players_connected"] == 2
-        assert team["services"]["alive"] == team["services"]["expected"] == 9
+        assert team["services"]["alive"] == team["services"]["expected"] == 10  # 2 agents x 4 + channel emulator + observer
         assert team["percepts"]["published"] > 0 and team["percepts"]["parse_errors"] == 0
         assert summary["sim_seconds"] >= 4.0
     finally:

@@ -1,0 +1,159 @@
+"""The Hero experiment: the ground-truth Hero rule, the schedule and aggregation, and one real (tiny) run."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+from deploy.evaluation import GameEvaluator, HeroRule, acting_heroes, players_near_ball
+from deploy.experiment import DEFAULT_PAIRINGS, aggregate, match_record, parse_pairings, schedule
+from shared.config import ConfigError
+from shared.schemas import AgentTruth, GroundTruth
+
+from conftest import REPO, cli
+
+
+def truth(agents: list[AgentTruth], ball=(0.0, 0.0), mode: str = "PlayOn", cycle: int = 1) -> GroundTruth:
+    return GroundTruth(cycle=cycle, sim_time_s=cycle * 0.02, game_time_s=0.0, play_mode=mode,
+                       ball=(ball[0], ball[1], 0.04), ball_velocity=(0.0, 0.0, 0.0), agents=agents)
+
+
+def player(unum: int, x: float, y: float, vx: float = 0.0, vy: float = 0.0, side: str = "left",
+           fallen: bool = False) -> AgentTruth:
+    return AgentTruth(team="A" if side == "left" else "B", side=side, unum=unum, x=x, y=y, theta=0.0,
+                      fallen=fallen, vx=vx, vy=vy)
+
+
+# --- who acts as Hero, from the truth ----------------------------------------------------------------
+def test_a_player_walking_at_the_ball_acts_as_hero():
+    t = truth([player(2, -2.0, 0.0, vx=0.3), player(3, -2.0, 1.0, vx=0.3, vy=-0.3)])
+    assert acting_heroes(t, "left") == [2, 3]  # straight at it, and about 18 degrees off (cos 0.95)
+
+
+def test_walking_past_away_slowly_or_far_is_not_acting_as_hero():
+    t = truth([
+        player(2, -2.0, 0.0, vy=0.3),  # across: cos 0
+        player(3, -2.0, 0.0, vx=-0.3),  # away
+        player(4, -2.0, 0.0, vx=0.1),  # too slow
+        player(5, -3.0, 0.0, vx=0.5),  # 3 m out
+        player(6, -1.0, 0.0, vx=0.5, fallen=True),  # sliding while fallen
+    ])
+    assert acting_heroes(t, "left") == []
+
+
+def test_a_player_on_the_ball_acts_as_hero_whatever_it_does():
+    t = truth([player(2, 0.3, 0.0), player(3, 0.0, 0.2, fallen=True), player(4, 0.0, 0.5)], ball=(0.0, 0.0))
+    assert acting_heroes(t, "left") == [2, 3]
+
+
+def test_sides_are_counted_apart_and_near_ball_uses_1_m():
+    t = truth([player(2, 0.3, 0.0), player(3, 0.9, 0.0), player(4, 1.2, 0.0),
+               player(2, -0.3, 0.0, side="right")])
+    assert acting_heroes(t, "left") == [2] and acting_heroes(t, "right") == [2]
+    assert players_near_ball(t, "left") == 2 and players_near_ball(t, "right") == 1
+    with pytest.raises(ValueError, match="side"):
+        acting_heroes(t, "middle")
+    with pytest.raises(ValueError, match="min_cos"):
+        HeroRule(min_cos=2.0)
+
+
+def test_the_evaluator_counts_playon_cycles_once():
+    ev = GameEvaluator()
+    one = [player(2, 0.3, 0.0), player(3, 5.0, 0.0)]
+    two = [player(2, 0.3, 0.0), player(3, 0.0, 0.3)]
+    ev.on_truth(truth(one, mode="KickOff_Left", cycle=1))  # not PlayOn
+    ev.on_truth(truth(one, cycle=2))
+    ev.on_truth(truth(one, cycle=2))  # a repeat
+    ev.on_truth(truth(two, cycle=3))
+    ev.on_truth(truth([player(3, 5.0, 0.0)], cycle=4))  # nobody on the ball
+    ev.on_truth(truth([player(2, 0.0, 0.0, side="right")], cycle=5))  # none of ours: not our cycle
+    got = ev.hero_summary("left")
+    assert got["playon_cycles"] == 3
+    assert got["single_hero_fraction"] == pytest.approx(1 / 3, abs=1e-5)  # rounded to 5 digits
+    assert got["multi_hero_fraction"] == pytest.approx(1 / 3, abs=1e-5)
+    assert got["no_hero_fraction"] == pytest.approx(1 / 3, abs=1e-5)
+    assert got["mean_players_near_ball"] == pytest.approx((1 + 2 + 0) / 3, abs=1e-4)
+    assert ev.hero_summary("right")["playon_cycles"] == 1
+
+
+# --- schedule and aggregation --------------------------------------------------------------------------
+def test_the_schedule_seeds_games_and_swaps_sides_on_odd_indices():
+    games = schedule(2, 10, [("voting", "nearest")])
+    assert [(g.seed, g.left, g.right) for g in games] == [(10, "voting", "nearest"), (11, "nearest", "voting")]
+    assert len(schedule(1, 0, DEFAULT_PAIRINGS)) == 5
+    with pytest.raises(ConfigError):
+        schedule(0, 0, DEFAULT_PAIRINGS)
+
+
+def test_pairings_parse_and_refuse_unknown_profiles():
+    assert parse_pairings("voting:no-comm, nearest:voting") == (("voting", "no-comm"), ("nearest", "voting"))
+    for bad in ("voting", "voting:skeleton", "voting:"):
+        with pytest.raises(ConfigError):
+            parse_pairings(bad)
+
+
+def fake_summary(left: str, right: str, score: tuple[int, int], hero_left: dict, hero_right: dict) -> dict:
+    return {"sim_seconds": 60.0, "run_dir": "x", "teams": {
+        "left": {"profile": left, "goals": score[0], "hero": hero_left},
+        "right": {"profile": right, "goals": score[1], "hero": hero_right},
+    }}
+
+
+def hero(single, near, conflicts, agreement):
+    return {"single_hero_fraction": single, "mean_players_near_ball": near, "role_conflicts": conflicts,
+            "agreement_s": agreement}
+
+
+def test_aggregation_sums_goals_and_averages_fractions_per_profile():
+    games = schedule(1, 0, [("voting", "nearest"), ("voting", "no-comm"), ("voting", "voting")])
+    summaries = [
+        fake_summary("voting", "nearest", (2, 1), hero(0.9, 1.0, 2, 0.1), hero(0.5, 2.0, 7, 0.4)),
+        fake_summary("voting", "no-comm", (1, 0), hero(0.8, 1.2, 0, 0.3), hero(0.4, 2.2, 0, None)),
+        fake_summary("voting", "voting", (0, 3), hero(1.0, 0.8, 1, None), hero(0.9, 1.0, 1, 0.2)),
+    ]
+    matches = [match_record(g, s) for g, s in zip(games, summaries)]
+    assert matches[0]["score"] == [2, 1] and matches[0]["left_profile"] == "voting"
+    assert matches[1]["right"]["goals_against"] == 1
+    got = aggregate(matches)
+    assert list(got) == ["voting", "nearest", "no-comm"]
+    v = got["voting"]
+    assert v["games"] == 3  # the self-play game once
+    assert (v["goals_for"], v["goals_against"]) == (2 + 1 + 0 + 3, 1 + 0 + 3 + 0)
+    assert v["single_hero_fraction"] == pytest.approx((0.9 + 0.8 + 1.0 + 0.9) / 4)
+    assert v["mean_players_near_ball"] == pytest.approx((1.0 + 1.2 + 0.8 + 1.0) / 4)
+    assert v["agreement_s"] == pytest.approx((0.1 + 0.3 + 0.2) / 3)  # sides without the figure left out
+    assert v["role_conflicts"] == 4
+    assert got["no-comm"] == {"single_hero_fraction": 0.4, "mean_players_near_ball": 2.2, "role_conflicts": 0,
+                              "agreement_s": None, "goals_for": 0, "goals_against": 1, "games": 1}
+    assert got["nearest"]["role_conflicts"] == 7 and got["nearest"]["goals_for"] == 1
+
+
+# --- one real run ---------------------------------------------------------------------------------------------
+@pytest.mark.integration
+def test_one_tiny_experiment_runs_end_to_end(tmp_path):
+    out = subprocess.run(
+        cli("experiment", "hero", "--games", "1", "--seconds", "3", "--fast", "--players", "2", "--json",
+            "--pairings", "voting:no-comm", "--run-dir", str(tmp_path / "exp")),
+        cwd=REPO, capture_output=True, text=True, timeout=240,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert set(result) == {"profiles", "matches"}
+    assert set(result["profiles"]) == {"voting", "no-comm"}
+    for figures in result["profiles"].values():
+        assert set(figures) == {"single_hero_fraction", "mean_players_near_ball", "role_conflicts", "agreement_s",
+                                "goals_for", "goals_against", "games"}
+        assert figures["games"] == 1
+    (match,) = result["matches"]
+    assert (match["seed"], match["left_profile"], match["right_profile"]) == (0, "voting", "no-comm")
+    assert "[1/1] seed 0: voting vs no-comm" in out.stderr
+    summary = json.loads((tmp_path / "exp" / "g0-voting-vs-no-comm" / "summary.json").read_text())
+    assert summary["sim_seconds"] >= 3.0
+    for side in ("left", "right"):
+        team = summary["teams"][side]
+        assert team["services"]["alive"] == team["services"]["expected"] == 2 * 4 + 2  # the observer too
+        assert team["hero"]["role_conflicts"] is not None  # its observer reported
+    assert summary["hero"] == summary["teams"]["left"]["hero"]
+    assert json.loads((tmp_path / "exp" / "experiment.json").read_text()) == result
