@@ -163,7 +163,7 @@ def test_head_turns_at_a_limited_speed_within_the_nao_limits():
 
 def test_kicked_ball_slows_and_stops_after_the_predicted_distance():
     w = make_world(seed=5)
-    a = w.add_agent("left", 1)
+    w.add_agent("left", 1)
     w.move_agent("left", 1, -5.0, 0.0, 0.0)
     w.set_ball(-5.0 + 0.2, 0.0)
     assert w.command_kick("left", 1, 4.0, 0.0)

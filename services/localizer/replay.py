@@ -30,7 +30,7 @@ import os
 import sys
 import zlib
 from dataclasses import dataclass
-from typing import Callable, Iterator, Optional, Sequence
+from typing import Callable, Iterable, Iterator, Optional, Sequence
 
 from shared.field import SIMSPARK_FIELD, FieldModel
 from shared.schemas import AgentId, Percept, SchemaError
@@ -170,27 +170,24 @@ def replay_localization(
         }
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """``replay localization FILE [--server simspark|mujoco] [--json]``: print one line per record."""
-    parser = argparse.ArgumentParser(
-        prog="apollo3d replay localization",
-        description="Run the localizer offline over recorded perceptions (JSON Lines with 'agent' and 'raw').",
-    )
+def replay_arguments(what: str, description: str, argv: Optional[Sequence[str]]) -> argparse.Namespace:
+    """The command line shared by ``apollo3d replay <what>``: FILE, --server, --json."""
+    parser = argparse.ArgumentParser(prog=f"apollo3d replay {what}", description=description)
     parser.add_argument("file", metavar="FILE", help="JSON Lines recording")
     parser.add_argument("--server", choices=SERVERS, default="simspark", help="server that recorded FILE")
     parser.add_argument("--json", action="store_true", help="print JSON Lines (default: a text table)")
-    args = parser.parse_args(argv)
+    return parser.parse_args(argv)
+
+
+def print_replay(
+    results: Iterable[dict], as_json: bool, header: str, row: Callable[[dict], str]
+) -> int:
+    """Print a replay's results (JSON Lines, or a table of ``header`` and ``row``); the exit code."""
     try:
-        if not args.json:
-            print(f"{'i':>6} {'x':>9} {'y':>9} {'theta_deg':>10} {'confidence':>10}")
-        for result in replay_localization(args.file, args.server):
-            if args.json:
-                print(json.dumps(result))
-            else:
-                print(
-                    f"{result['i']:>6} {result['x']:>9.4f} {result['y']:>9.4f} "
-                    f"{result['theta_deg']:>10.3f} {result['confidence']:>10.3f}"
-                )
+        if not as_json:
+            print(header)
+        for result in results:
+            print(json.dumps(result) if as_json else row(result))
     except BrokenPipeError:  # the reader went away (| head): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
         return 0
@@ -198,6 +195,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """``replay localization FILE [--server simspark|mujoco] [--json]``: print one line per record."""
+    args = replay_arguments(
+        "localization",
+        "Run the localizer offline over recorded perceptions (JSON Lines with 'agent' and 'raw').",
+        argv,
+    )
+    return print_replay(
+        replay_localization(args.file, args.server),
+        args.json,
+        f"{'i':>6} {'x':>9} {'y':>9} {'theta_deg':>10} {'confidence':>10}",
+        lambda r: f"{r['i']:>6} {r['x']:>9.4f} {r['y']:>9.4f} {r['theta_deg']:>10.3f} {r['confidence']:>10.3f}",
+    )
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -323,7 +323,6 @@ class Referee:
 
     def _set_piece(self, mode: str, side: str, touches: list) -> None:
         p = self.params
-        f = self.field
         is_goal_kick = mode in _GOAL_KICK.values()
         if self.mode_time_s > p.drop_ball_time_s:
             if not self._set_piece_taken:

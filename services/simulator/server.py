@@ -46,13 +46,12 @@ import contextlib
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from shared import keys
 from shared.field import FieldModel, field_by_name
-from shared.framing import DEFAULT_MAX_FRAME, FrameError, read_frame, write_frame
+from shared.framing import FrameError, read_frame, write_frame
 from shared.robots import NAO
 from shared.schemas import AgentTruth, GameClock, GroundTruth
 from shared.service import Service

@@ -327,7 +327,6 @@ class VisionSensor:
 
     def _see_lines(self, position: np.ndarray, rotation: np.ndarray, offset: np.ndarray) -> np.ndarray:
         """(K, 2, 3) polar end points of the visible (clipped) line segments, noise-free."""
-        p = self.params
         a = (self._line_a - position + offset) @ rotation
         b = (self._line_b - position + offset) @ rotation
         vis_a = self._in_view(a)

@@ -28,14 +28,18 @@ this perception, and where it will stop
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
 import sys
 from typing import Iterator, Optional, Sequence
 
 from services.localizer.particle_filter import Localizer
-from services.localizer.replay import SERVERS, ReplayError, agent_seed, read_records, server_setup
+from services.localizer.replay import (
+    ReplayError,
+    agent_seed,
+    print_replay,
+    read_records,
+    replay_arguments,
+    server_setup,
+)
 from services.tracker.ball import TrackerInputError
 from services.tracker.world_tracker import WorldTracker
 
@@ -84,38 +88,29 @@ def _result(i: int, tracker: WorldTracker) -> dict:
     }
 
 
+def _row(result: dict) -> str:
+    if result["ball"] is None:
+        return f"{result['i']:>6} {'-':>9} {'-':>9} {'-':>8} {'-':>8} {'-':>9} {'-':>9}"
+    b, s = result["ball"], result["stop"]
+    return (
+        f"{result['i']:>6} {b['x']:>9.4f} {b['y']:>9.4f} {b['vx']:>8.4f} {b['vy']:>8.4f} "
+        f"{s['x']:>9.4f} {s['y']:>9.4f}"
+    )
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """``replay tracking FILE [--server simspark|mujoco] [--json]``: print one line per record."""
-    parser = argparse.ArgumentParser(
-        prog="apollo3d replay tracking",
-        description="Run the localizer and the tracker offline over recorded perceptions "
-        "(JSON Lines with 'agent' and 'raw').",
+    args = replay_arguments(
+        "tracking",
+        "Run the localizer and the tracker offline over recorded perceptions (JSON Lines with 'agent' and 'raw').",
+        argv,
     )
-    parser.add_argument("file", metavar="FILE", help="JSON Lines recording")
-    parser.add_argument("--server", choices=SERVERS, default="simspark", help="server that recorded FILE")
-    parser.add_argument("--json", action="store_true", help="print JSON Lines (default: a text table)")
-    args = parser.parse_args(argv)
-    try:
-        if not args.json:
-            print(f"{'i':>6} {'x':>9} {'y':>9} {'vx':>8} {'vy':>8} {'stop_x':>9} {'stop_y':>9}")
-        for result in replay_tracking(args.file, args.server):
-            if args.json:
-                print(json.dumps(result))
-            elif result["ball"] is None:
-                print(f"{result['i']:>6} {'-':>9} {'-':>9} {'-':>8} {'-':>8} {'-':>9} {'-':>9}")
-            else:
-                b, s = result["ball"], result["stop"]
-                print(
-                    f"{result['i']:>6} {b['x']:>9.4f} {b['y']:>9.4f} {b['vx']:>8.4f} {b['vy']:>8.4f} "
-                    f"{s['x']:>9.4f} {s['y']:>9.4f}"
-                )
-    except BrokenPipeError:  # the reader went away (| head): not an error of ours
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
-        return 0
-    except (ReplayError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+    return print_replay(
+        replay_tracking(args.file, args.server),
+        args.json,
+        f"{'i':>6} {'x':>9} {'y':>9} {'vx':>8} {'vy':>8} {'stop_x':>9} {'stop_y':>9}",
+        _row,
+    )
 
 
 if __name__ == "__main__":  # pragma: no cover
