@@ -257,10 +257,17 @@ class Publisher:
         self._bus = service.bus
         self._pub = service.session.declare_publisher(key, allowed_destination=zenoh.Locality.REMOTE)
         self.sent = 0
+        self.skipped_remote = 0
 
     def put(self, message: Message | bytes) -> None:
-        payload = message if isinstance(message, (bytes, bytearray)) else message.encode()
-        self._pub.put(payload)
+        if isinstance(message, (bytes, bytearray)):
+            self._pub.put(message)
+        elif self._pub.matching_status.matching:
+            self._pub.put(message.encode())
+        else:
+            # No subscriber in another process (Zenoh's matching status, remote only): the
+            # encoding would be thrown away. Same-process subscribers get the object below.
+            self.skipped_remote += 1
         if self._bus is not None:
             self._bus.deliver(self.key, message)
         self.sent += 1
