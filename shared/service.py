@@ -47,6 +47,8 @@ from shared.schemas import Message, SchemaError, ServiceStatus, decode
 __all__ = ["Service", "Inbox", "LocalBus", "Publisher", "run_services", "setup_logging", "RateLimitedLog"]
 
 STATUS_PERIOD_S = 1.0
+#: how long a new publisher puts every message before trusting Zenoh's matching status (s)
+MATCHING_SETTLE_S = 1.0
 
 
 # --- logging --------------------------------------------------------------------
@@ -258,11 +260,14 @@ class Publisher:
         self._pub = service.session.declare_publisher(key, allowed_destination=zenoh.Locality.REMOTE)
         self.sent = 0
         self.skipped_remote = 0
+        # A new publisher learns of existing remote subscribers asynchronously (a few ms):
+        # until then its matching status reads False, so it publishes regardless.
+        self._trust_matching_after = time.monotonic() + MATCHING_SETTLE_S
 
     def put(self, message: Message | bytes) -> None:
         if isinstance(message, (bytes, bytearray)):
             self._pub.put(message)
-        elif self._pub.matching_status.matching:
+        elif self._pub.matching_status.matching or time.monotonic() < self._trust_matching_after:
             self._pub.put(message.encode())
         else:
             # No subscriber in another process (Zenoh's matching status, remote only): the
