@@ -20,27 +20,43 @@ Figures (metres, degrees, m/s):
   self-declared) and ``mean_players_near_ball`` (the side's players within
   ``near_ball_m`` = 1 m of the ball, mean over PlayOn cycles).
 
-Who acts as Hero (:class:`HeroRule`, ground truth, global frame, ball on
-the ground plane): a player that is not fallen, within ``approach_m``
-(2.5 m) of the ball, walking faster than ``min_speed_mps`` (0.15 m/s) with
-its true velocity pointing at the ball (``cos`` of the angle between the
-velocity and the direction to the ball > ``min_cos`` = 0.7, about 45
-degrees), or any player within ``contact_m`` (0.35 m) of the ball (on it:
-dribbling, kicking or blocking it). A formation player walking past the
-ball at 2 m does not point at it; one heading to a slot behind the ball
-would, which the 2.5 m radius keeps rare.
+Who acts as Hero (:class:`HeroRule`; ground truth, global frame, the ball on
+the ground plane). Only standing players (not fallen, not getting up) act;
+one does when it
+
+1. is *on the ball*: within ``contact_m`` (0.35 m) of it (dribbling,
+   blocking, lining up a kick), or it was within ``contact_m`` in the last
+   ``kick_hold_s`` (0.7 s, longer than the 0.6 s kick motion) and stands
+   still (speed <= ``min_speed_mps``): it is kicking;
+2. is the side's standing player nearest the ball and within ``doorstep_m``
+   (0.6 m): lining up behind it, going round it;
+3. *closes on* the ball within ``approach_m`` (2 m): faster than
+   ``min_speed_mps`` (0.15 m/s) with its velocity pointing at the ball, at
+   the approach point ``approach_point_m`` (0.3 m) behind it on the line
+   from the opponent goal's centre, or at where the ball will stop
+   (``ball + v / k``, ``k = ball_decay_per_s`` = 1.05 /s, the server's) --
+   ``cos > min_cos`` = 0.7, ~45 degrees;
+4. is the side's standing player nearest the ball, within ``chase_m`` (6 m,
+   a full kick's roll) and closing on it as in 3: the chase after a kick.
+
+A formation player keeps at least 2.5 m from the ball (the coordinator's
+slots, :mod:`services.coordinator.formation`), so it is none of these unless
+it really goes for the ball; two players closing on it from within 2 m are
+two Heroes, whoever is nearer.
 """
 
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
 from shared.schemas import EstimateLog, GroundTruth
 
+#: the server's cycle (s)
+CYCLE_S = 0.02
 #: cycles of truth kept for late estimate batches
 TRUTH_WINDOW_CYCLES = 1500
 LOST_ERROR_M = 0.5
@@ -59,16 +75,22 @@ def _pct(values: list[float], q: float) -> float | None:
 
 @dataclass(frozen=True)
 class HeroRule:
-    """Who acts as Hero from the truth (module docstring): metres, m/s, cosine."""
+    """Who acts as Hero from the truth (module docstring): metres, m/s, seconds, cosine."""
 
-    approach_m: float = 2.5
+    approach_m: float = 2.0
+    chase_m: float = 6.0
+    doorstep_m: float = 0.6
+    approach_point_m: float = 0.3
     min_speed_mps: float = 0.15
     min_cos: float = 0.7
     contact_m: float = 0.35
+    kick_hold_s: float = 0.7
+    ball_decay_per_s: float = 1.05
     near_ball_m: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("approach_m", "min_speed_mps", "contact_m", "near_ball_m"):
+        for name in ("approach_m", "chase_m", "doorstep_m", "approach_point_m", "min_speed_mps", "contact_m",
+                     "kick_hold_s", "ball_decay_per_s", "near_ball_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
@@ -86,20 +108,78 @@ def _side_arrays(truth: GroundTruth, side: str) -> tuple[np.ndarray, np.ndarray,
     return unums, xy, v, fallen
 
 
-def acting_heroes(truth: GroundTruth, side: str, rule: HeroRule = HeroRule()) -> list[int]:
-    """The unums of ``side``'s players that act as Hero in ``truth`` (module docstring), ascending."""
+def _closing(xy: np.ndarray, v: np.ndarray, target: np.ndarray, rule: HeroRule) -> np.ndarray:
+    """Per player: walking faster than ``min_speed_mps`` with the velocity within ``acos(min_cos)`` of ``target``."""
+    to = target - xy
+    dist = np.hypot(to[:, 0], to[:, 1])
+    speed = np.hypot(v[:, 0], v[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.nan_to_num(np.einsum("ij,ij->i", v, to) / (speed * dist))
+    return (speed > rule.min_speed_mps) & (cos > rule.min_cos)
+
+
+def acting_heroes(
+    truth: GroundTruth, side: str, rule: HeroRule = HeroRule(), recent_touch: frozenset[int] = frozenset()
+) -> list[int]:
+    """The unums of ``side``'s players that act as Hero in ``truth`` (module docstring), ascending.
+
+    ``recent_touch``: the side's players that were within ``contact_m`` of
+    the ball in the last ``kick_hold_s`` (:class:`GameEvaluator` keeps them);
+    empty for a single snapshot.
+    """
     if side not in ("left", "right"):
         raise ValueError(f"side must be 'left' or 'right', got {side!r}")
     unums, xy, v, fallen = _side_arrays(truth, side)
     if not len(unums):
         return []
-    to_ball = np.array(truth.ball[:2], dtype=float) - xy
-    dist = np.hypot(to_ball[:, 0], to_ball[:, 1])
+    ball = np.array(truth.ball[:2], dtype=float)
+    dist = np.hypot(ball[0] - xy[:, 0], ball[1] - xy[:, 1])
     speed = np.hypot(v[:, 0], v[:, 1])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = np.einsum("ij,ij->i", v, to_ball) / (speed * dist)
-    approaching = ~fallen & (dist <= rule.approach_m) & (speed > rule.min_speed_mps) & (np.nan_to_num(cos) > rule.min_cos)
-    return sorted(int(u) for u in unums[approaching | (dist <= rule.contact_m)])
+    # The approach point: behind the ball on the line from the opponent goal's centre (left attacks +x).
+    goal = np.array([1.0 if side == "left" else -1.0, 0.0]) * 1e3  # far along the attack: the direction only
+    u = (goal - ball) / np.hypot(*(goal - ball))
+    rest = ball + np.array(truth.ball_velocity[:2], dtype=float) / max(rule.ball_decay_per_s, 1e-9)
+    closing = (_closing(xy, v, ball, rule) | _closing(xy, v, ball - rule.approach_point_m * u, rule)
+               | _closing(xy, v, rest, rule))
+    standing = ~fallen
+    touched = np.isin(unums, list(recent_touch))
+    on_ball = (dist <= rule.contact_m) | (touched & (speed <= rule.min_speed_mps))
+    acting = standing & (on_ball | (closing & (dist <= rule.approach_m)))
+    if np.any(standing):
+        nearest = np.flatnonzero(standing)[int(np.argmin(np.where(standing, dist, np.inf)[standing]))]
+        if dist[nearest] <= rule.doorstep_m or (closing[nearest] and dist[nearest] <= rule.chase_m):
+            acting[nearest] = True
+    return sorted(int(u) for u in unums[acting])
+
+
+def hero_cycle_reason(
+    truth: GroundTruth, side: str, rule: HeroRule = HeroRule(), recent_touch: frozenset[int] = frozenset()
+) -> str:
+    """Why a cycle has the number of acting Heroes it has (a diagnostic, not a figure).
+
+    ``"single"``; with no Hero, by the side's standing player nearest the
+    ball: ``"none:fallen"`` (a fallen player is nearer and within
+    ``approach_m``), ``"none:far"`` (beyond ``chase_m``), ``"none:still"``
+    (nearer, standing still), ``"none:not_facing"`` (nearer, walking
+    elsewhere); with several: ``"multi:contact"`` (two or more within
+    ``contact_m``), ``"multi:2"``, ``"multi:3+"``.
+    """
+    heroes = acting_heroes(truth, side, rule, recent_touch)
+    unums, xy, v, fallen = _side_arrays(truth, side)
+    dist = np.hypot(xy[:, 0] - truth.ball[0], xy[:, 1] - truth.ball[1])
+    if len(heroes) == 1:
+        return "single"
+    if len(heroes) > 1:
+        if np.count_nonzero(~fallen & (dist <= rule.contact_m)) >= 2:
+            return "multi:contact"
+        return "multi:2" if len(heroes) == 2 else "multi:3+"
+    standing = np.flatnonzero(~fallen)
+    if not len(standing) or (np.any(fallen) and dist[fallen].min() <= min(rule.approach_m, dist[standing].min())):
+        return "none:fallen"
+    i = standing[int(np.argmin(dist[standing]))]
+    if dist[i] > rule.chase_m:
+        return "none:far"
+    return "none:still" if float(np.hypot(*v[i])) <= rule.min_speed_mps else "none:not_facing"
 
 
 def players_near_ball(truth: GroundTruth, side: str, radius_m: float = HeroRule.near_ball_m) -> int:
@@ -118,7 +198,15 @@ class GameEvaluator:
         self.single_hero_cycles = {"left": 0, "right": 0}
         self.no_hero_cycles = {"left": 0, "right": 0}
         self.near_ball_sum = {"left": 0, "right": 0}
+        #: per side: unum -> the last PlayOn cycle it was within ``contact_m`` of the ball (standing)
+        self._last_touch: dict[str, dict[int, int]] = {"left": {}, "right": {}}
+        #: per side: the acting Heroes and the :func:`hero_cycle_reason` of the latest PlayOn cycle
+        self.last_heroes: dict[str, tuple[list[int], str]] = {}
+        #: per side: PlayOn cycles by :func:`hero_cycle_reason`
+        self.hero_reasons: dict[str, Counter[str]] = {"left": Counter(), "right": Counter()}
         self.pose_err: list[float] = []
+        #: per agent "<team>/<unum>": (position errors m, heading errors deg, seen-ball errors m)
+        self._per_agent: dict[str, tuple[list[float], list[float], list[float]]] = {}
         #: poses the localizer vouched for (confidence >= 0.5 means within 0.05 m and 1 deg) that were not
         self.confident_wrong = 0
         self.heading_err_deg: list[float] = []
@@ -133,13 +221,28 @@ class GameEvaluator:
                 if not any(a.side == side for a in truth.agents):
                     continue
                 self.hero_cycles[side] += 1
-                heroes = len(acting_heroes(truth, side, self.hero_rule))
-                self.single_hero_cycles[side] += int(heroes == 1)
-                self.no_hero_cycles[side] += int(heroes == 0)
+                recent = self._recent_touch(truth, side)
+                heroes = acting_heroes(truth, side, self.hero_rule, recent)
+                reason = hero_cycle_reason(truth, side, self.hero_rule, recent)
+                self.last_heroes[side] = (heroes, reason)
+                self.single_hero_cycles[side] += int(len(heroes) == 1)
+                self.no_hero_cycles[side] += int(not heroes)
                 self.near_ball_sum[side] += players_near_ball(truth, side, self.hero_rule.near_ball_m)
+                self.hero_reasons[side][reason] += 1
         self._truth[truth.cycle] = truth
         while len(self._truth) > TRUTH_WINDOW_CYCLES:
             self._truth.popitem(last=False)
+
+    def _recent_touch(self, truth: GroundTruth, side: str) -> frozenset[int]:
+        """``side``'s players within ``contact_m`` of the ball in the last ``kick_hold_s`` (this cycle included)."""
+        rule = self.hero_rule
+        last = self._last_touch[side]
+        bx, by = truth.ball[0], truth.ball[1]
+        for a in truth.agents:
+            if a.side == side and not a.fallen and math.hypot(a.x - bx, a.y - by) <= rule.contact_m:
+                last[a.unum] = truth.cycle
+        hold_cycles = rule.kick_hold_s / CYCLE_S
+        return frozenset(u for u, c in last.items() if 0 <= truth.cycle - c <= hold_cycles)
 
     def on_log(self, log: EstimateLog) -> None:
         agent = log.agent
@@ -161,6 +264,9 @@ class GameEvaluator:
                 self.pose_err.append(err)
                 dtheta = (row[2] - ttheta + math.pi) % (2 * math.pi) - math.pi
                 self.heading_err_deg.append(math.degrees(dtheta))
+                mine = self._per_agent.setdefault(f"{agent.team}/{agent.unum}", ([], [], []))
+                mine[0].append(err)
+                mine[1].append(math.degrees(dtheta))
                 if len(row) >= 4 and row[3] >= CONFIDENT and (err > 0.05 or abs(math.degrees(dtheta)) > 1.0):
                     self.confident_wrong += 1
             elif log.what == "ball" and len(row) >= 5:
@@ -168,6 +274,8 @@ class GameEvaluator:
                 bvx, bvy = sign * truth.ball_velocity[0], sign * truth.ball_velocity[1]
                 err = math.hypot(row[0] - bx, row[1] - by)
                 (self.ball_err_seen if row[4] > 0.5 else self.ball_err_unseen).append(err)
+                if row[4] > 0.5:
+                    self._per_agent.setdefault(f"{agent.team}/{agent.unum}", ([], [], []))[2].append(err)
                 self.ball_vel_err.append(math.hypot(row[2] - bvx, row[3] - bvy))
 
     def hero_summary(self, side: str) -> dict:
@@ -181,6 +289,8 @@ class GameEvaluator:
             if n else None,
             "mean_players_near_ball": round(self.near_ball_sum[side] / n, 4) if n else None,
             "playon_cycles": n,
+            # the share of the PlayOn cycles for each hero_cycle_reason, most frequent first
+            "breakdown": {k: round(c / n, 5) for k, c in self.hero_reasons[side].most_common()} if n else {},
         }
 
     def summary(self) -> dict:
@@ -195,6 +305,18 @@ class GameEvaluator:
                 "lost_fraction": round(float(np.mean(np.array(pose) > LOST_ERROR_M)), 5) if pose else None,
                 "confident_wrong_fraction": round(self.confident_wrong / len(pose), 5) if pose else None,
                 "samples": len(pose),
+                # each agent's own figures, "<team>/<unum>" -> {...}: a bad agent does not hide in the mean
+                "per_agent": {
+                    name: {
+                        "rmse_m": _rms(errs),
+                        "p95_m": _pct(errs, 95),
+                        "max_m": round(max(errs), 4) if errs else None,
+                        "heading_p95_deg": _pct(headings, 95),
+                        "ball_seen_p95_m": _pct(balls, 95),
+                        "samples": len(errs),
+                    }
+                    for name, (errs, headings, balls) in sorted(self._per_agent.items())
+                },
             },
             "ball": {
                 "rmse_m": _rms(self.ball_err_seen),

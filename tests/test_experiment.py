@@ -28,8 +28,24 @@ def player(unum: int, x: float, y: float, vx: float = 0.0, vy: float = 0.0, side
 
 # --- who acts as Hero, from the truth ----------------------------------------------------------------
 def test_a_player_walking_at_the_ball_acts_as_hero():
-    t = truth([player(2, -2.0, 0.0, vx=0.3), player(3, -2.0, 1.0, vx=0.3, vy=-0.3)])
+    t = truth([player(2, -2.0, 0.0, vx=0.3), player(3, -1.6, 0.8, vx=0.3, vy=-0.3)])
     assert acting_heroes(t, "left") == [2, 3]  # straight at it, and about 18 degrees off (cos 0.95)
+
+
+def test_the_nearest_player_chasing_a_ball_far_away_acts_as_hero_a_follower_does_not():
+    # 5 m out (a kick's roll): only the side's nearest standing player counts, closing on it.
+    t = truth([player(2, -5.0, 0.0, vx=0.6), player(3, -5.5, 0.5, vx=0.6), player(4, -4.0, 0.0, fallen=True)])
+    assert acting_heroes(t, "left") == [2]
+    assert acting_heroes(truth([player(2, -7.0, 0.0, vx=0.6)]), "left") == []  # beyond chase_m
+
+
+def test_walking_to_where_a_rolling_ball_will_stop_is_going_for_it():
+    rolling = GroundTruth(cycle=1, sim_time_s=0.02, game_time_s=0.0, play_mode="PlayOn", ball=(0.0, 0.0, 0.04),
+                          ball_velocity=(0.0, 3.15, 0.0), agents=[player(2, 1.5, 1.5, vx=-0.3, vy=0.3)])
+    # The ball stops 3 m up (3.15 / 1.05); the player walks at 45 degrees toward there, away from the ball.
+    assert acting_heroes(rolling, "left") == [2]
+    still = truth([player(2, 1.5, 1.5, vx=-0.3, vy=0.3)])
+    assert acting_heroes(still, "left") == []
 
 
 def test_walking_past_away_slowly_or_far_is_not_acting_as_hero():
@@ -45,7 +61,19 @@ def test_walking_past_away_slowly_or_far_is_not_acting_as_hero():
 
 def test_a_player_on_the_ball_acts_as_hero_whatever_it_does():
     t = truth([player(2, 0.3, 0.0), player(3, 0.0, 0.2, fallen=True), player(4, 0.0, 0.5)], ball=(0.0, 0.0))
-    assert acting_heroes(t, "left") == [2, 3]
+    assert acting_heroes(t, "left") == [2]  # a fallen player acts as nothing; 4 is not the nearest
+    # The nearest standing player on the ball's doorstep (0.6 m) lines up, whatever it does.
+    assert acting_heroes(truth([player(4, 0.0, 0.5), player(5, 0.0, -0.55)]), "left") == [4]
+
+
+def test_a_player_that_just_kicked_the_ball_away_still_acts_as_hero():
+    ev = GameEvaluator()
+    ev.on_truth(truth([player(2, -0.2, 0.0)], cycle=1))  # on the ball
+    ev.on_truth(truth([player(2, -0.2, 0.0)], ball=(2.0, 0.0), cycle=20))  # kicked 2 m away, standing still
+    ev.on_truth(truth([player(2, -0.2, 0.0)], ball=(3.0, 0.0), cycle=60))  # 0.8 s on: the kick motion is over
+    got = ev.hero_summary("left")
+    assert got["playon_cycles"] == 3 and got["single_hero_fraction"] == pytest.approx(2 / 3, abs=1e-5)
+    assert got["breakdown"] == {"single": pytest.approx(2 / 3, abs=1e-5), "none:still": pytest.approx(1 / 3, abs=1e-5)}
 
 
 def test_sides_are_counted_apart_and_near_ball_uses_1_m():
@@ -67,7 +95,7 @@ def test_the_evaluator_counts_playon_cycles_once():
     ev.on_truth(truth(one, cycle=2))
     ev.on_truth(truth(one, cycle=2))  # a repeat
     ev.on_truth(truth(two, cycle=3))
-    ev.on_truth(truth([player(3, 5.0, 0.0)], cycle=4))  # nobody on the ball
+    ev.on_truth(truth([player(3, 5.0, 0.0)], cycle=40))  # nobody on the ball (the touch of cycle 3 is 0.74 s old)
     ev.on_truth(truth([player(2, 0.0, 0.0, side="right")], cycle=5))  # none of ours: not our cycle
     got = ev.hero_summary("left")
     assert got["playon_cycles"] == 3

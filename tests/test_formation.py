@@ -96,10 +96,25 @@ def test_targets_are_clamped_to_the_field_and_out_of_the_own_area(field):
             assert d.min() >= PARAMS.min_separation_m - 1e-6, (kind, ball)
 
 
+def test_field_slots_keep_clear_of_the_ball_except_where_an_edge_forbids():
+    """No field slot within ball_clearance_m of the ball, wherever the ball is (corners aside)."""
+    for field in (SIMSPARK_FIELD, MJ7):
+        for kind in FormationKind:
+            for ball in [(0.0, 0.0), (3.0, -2.0), (-6.0, 4.0), (0.5 * field.half_length, 0.0)]:
+                t = formation_targets(kind, ball, field)
+                d = np.hypot(t[1:, 0] - ball[0], t[1:, 1] - ball[1])
+                assert d.min() >= PARAMS.ball_clearance_m - 1e-6, (kind, ball)
+    # Without the clearance the centre forward of the midfield formation stands next to a centred ball.
+    t = formation_targets(FormationKind.MIDFIELD, (0.0, 0.0), SIMSPARK_FIELD,
+                          params=dataclasses.replace(PARAMS, ball_clearance_m=0.0))
+    assert np.hypot(t[1:, 0], t[1:, 1]).min() < 1.0
+
+
 def test_lines_scale_with_the_field():
     """The same formation on the two fields: line depths are the same fractions of L/2."""
+    no_clearance = dataclasses.replace(PARAMS, ball_clearance_m=0.0)  # the forward on the centre spot stays
     for field in (SIMSPARK_FIELD, MJ7):
-        f = make_formation(FormationKind.MIDFIELD, (0.0, 0.0), field)
+        f = make_formation(FormationKind.MIDFIELD, (0.0, 0.0), field, params=no_clearance)
         depths = PARAMS.shapes[FormationKind.MIDFIELD].depths
         for role, depth in zip((Role.MIDFIELDER, Role.FORWARD), depths[1:]):
             xs = f.targets[[i for i, r in enumerate(f.roles) if r == role], 0]

@@ -261,3 +261,68 @@ def test_remember_sent_joins_the_data_only_when_the_teammates_hear_it():
     assert t._own_sent(100) is None and t._own_sent(101).vote_hero == 9
     with pytest.raises(ValueError):
         t.remember_sent(TeamMessage(sender=3), 100)
+
+
+# --- the Hero's kick and chase, the others' way out, the team size ------------------------------------
+def test_hero_kicks_off_axis_within_the_kick_angle_without_squaring_up():
+    me = agent()
+    ball = (0.0, 0.0)
+    # Behind the ball, the body turned 40 degrees off the aim: the kick's own direction makes up the rest.
+    theta = math.radians(40.0)
+    p = pose(me, -0.2 * math.cos(theta), -0.2 * math.sin(theta), theta)
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball), Role.HERO, None)
+    assert a.kick is not None and a.kick[0] == pytest.approx(P.hero.kick_speed_mps)
+    assert a.kick[1] == pytest.approx(-theta, abs=0.05)
+    # Turned 70 degrees away (beyond the kick angle): no kick, it turns toward the aim.
+    theta = math.radians(70.0)
+    p = pose(me, -0.2 * math.cos(theta), -0.2 * math.sin(theta), theta)
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball), Role.HERO, None)
+    assert a.kick is None and a.walk[2] < 0.0
+
+
+def test_hero_runs_to_where_a_rolling_ball_will_stop_not_behind_it():
+    me = agent()
+    p = pose(me, -2.0, 0.0, math.pi / 2)
+    # The ball at the origin rolls up the field (+y) at 3 m/s: it stops about 2.9 m up.
+    a = decide_action(me, FIELD, percept(me), p, world(me, (0.0, 0.0), vx=0.0, vy=3.0), Role.HERO, None)
+    v = field_velocity(p, a.walk)
+    assert v[1] > 0.3 and a.kick is None  # heads up the field with the ball
+    still = decide_action(me, FIELD, percept(me), p, world(me, (0.0, 0.0)), Role.HERO, None)
+    assert field_velocity(p, still.walk)[1] < v[1] - 0.2
+
+
+def test_a_field_player_next_to_the_ball_steps_straight_out_of_the_heros_way():
+    me = agent()
+    ball = (0.0, 0.0)
+    p = pose(me, 0.5, 0.0, math.pi)  # 0.5 m in front of the ball; its slot is behind the ball
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball), Role.SUPPORTER, (-2.0, 1.5))
+    v = field_velocity(p, a.walk)
+    assert v[0] > 0.1 and abs(v[1]) < 0.3 * v[0]  # away from the ball first, not across it
+
+
+def test_a_three_player_team_uses_three_player_formations_and_an_eleven_entry_codec():
+    me = agent(2)
+    ball = (5.0, 2.0)
+    roles = (Role.GOALIE, Role.DEFENDER, Role.HERO) + (Role.UNKNOWN,) * 8
+    reports = [heard(me, 3, (4.5, 2.0), ball, vote=3, weight=0.9, roles=roles),
+               heard(me, 1, (-14.0, 0.0), ball, vote=3, weight=0.9, roles=roles)]
+    t = Tactician(me, FIELD, players=3)
+    d = t.step(percept(me), pose(me, -3.0, 0.0, 0.0), world(me, ball), reports)
+    assert d.hero == 3 and len(d.proposal) == 3
+    assert d.plan.team_roles == (Role.GOALIE, Role.DEFENDER, Role.HERO)  # the heard 11-entry vectors count
+    # Before kick-off it beams to a 3-player kick-off spot, not an 11-player defender's 10 m back.
+    beam = decide_action(me, FIELD, percept(me, mode="BeforeKickOff"), None, None, Role.UNKNOWN, None, players=3)
+    assert beam.beam is not None and beam.beam[0] > -0.5 * FIELD.half_length
+
+
+def test_intercept_point_is_the_ball_at_rest_and_the_rest_point_for_a_slow_walker():
+    from services.coordinator.hero_behaviour import HeroParams, intercept_point
+
+    assert intercept_point((-3.0, 0.0), (1.0, 2.0), (0.0, 0.0), 0.7) == pytest.approx((1.0, 2.0))
+    k = HeroParams().ball_decay_per_s
+    far = intercept_point((-20.0, 0.0), (0.0, 0.0), (2.0, 0.0), 0.7, HeroParams(intercept_max_s=60.0))
+    assert far == pytest.approx((2.0 / k, 0.0), abs=1e-3)  # the walk takes so long the ball has stopped
+    near = intercept_point((0.5, 0.0), (0.0, 0.0), (2.0, 0.0), 0.7)
+    assert 0.0 < near[0] < 2.0 / k
+    with pytest.raises(ValueError):
+        intercept_point((0.0, 0.0), (0.0, 0.0), (1.0, 0.0), 0.0)

@@ -46,9 +46,13 @@ formation slides with the ball, ``s`` the lateral spread, ``g_y`` how much
 it shifts towards the ball's side. Then every field slot is clamped into the
 field shrunk by ``edge_margin_m`` and pushed out of the own penalty area
 grown by ``area_clearance_m`` (to its front line): the area is the goalie's.
-Clamping can stack slots (a ball in a corner): pairs nearer than
-``min_separation_m`` are then pushed apart (each by half the deficit, a
-few relaxation steps, clamping again after each).
+Every field slot nearer the ball than ``ball_clearance_m`` (2.5 m) moves
+radially out to that distance: the ball is the Hero's, and a formation
+player standing by it is a second player going for it. Clamping can stack
+slots (a ball in a corner) or pull one back toward the ball: pairs nearer
+than ``min_separation_m`` are then pushed apart (each by half the deficit)
+and the ball clearance applied again, a few relaxation steps, clamping
+again after each (at a corner the edge wins: a slot may end nearer).
 """
 
 from __future__ import annotations
@@ -153,6 +157,8 @@ class FormationParams:
     area_clearance_m: float = 0.3
     #: a team of at least this many field players has a supporter slot
     supporter_from_field_players: int = 3
+    #: field slots keep this far from the ball (m): the ball is the Hero's (supporter: sqrt(2^2 + 1.5^2) = 2.5)
+    ball_clearance_m: float = 2.5
     #: field slots are pushed apart to at least this distance (m) when clamping stacked them
     min_separation_m: float = 1.0
     separation_iterations: int = 50
@@ -171,7 +177,7 @@ class FormationParams:
                 raise FormationError(f"{name} must be in [0, 1], got {v}")
         for name in (
             "supporter_back_m", "supporter_side_m", "goalie_advance_m",
-            "goalie_post_margin_m", "edge_margin_m", "area_clearance_m", "min_separation_m",
+            "goalie_post_margin_m", "edge_margin_m", "area_clearance_m", "min_separation_m", "ball_clearance_m",
         ):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
@@ -283,8 +289,17 @@ def formation_targets(
     supporter_xy = np.tile([bx - p.supporter_back_m, by - side * p.supporter_side_m], (supporters, 1))
     field_xy = np.vstack((supporter_xy, line_xy)).reshape(-1, 2)
 
+    _clear_ball(field_xy, bx, by, p.ball_clearance_m)
     _constrain(field_xy, field, p)
-    # Clamping can stack slots (a ball in a corner); push them apart, keeping them legal.
+    # Clamping can stack slots (a ball in a corner) or pull them back to the ball; push them apart,
+    # keeping them legal.
+    for _ in range(p.separation_iterations):
+        moved = _separate(field_xy, p.min_separation_m)
+        moved = _clear_ball(field_xy, bx, by, p.ball_clearance_m) or moved
+        if not moved:
+            break
+        _constrain(field_xy, field, p)
+    # Where the edge and the ball fight (a corner), the separation has the last word.
     for _ in range(p.separation_iterations):
         if not _separate(field_xy, p.min_separation_m):
             break
@@ -300,6 +315,21 @@ def _constrain(xy: np.ndarray, field: FieldModel, p: FormationParams) -> None:
     area_front = -field.half_length + field.penalty_depth + p.area_clearance_m
     in_area = (xy[:, 0] < area_front) & (np.abs(xy[:, 1]) < field.penalty_width / 2 + p.area_clearance_m)
     xy[in_area, 0] = area_front
+
+
+def _clear_ball(xy: np.ndarray, bx: float, by: float, clearance: float) -> bool:
+    """In place: slots nearer than ``clearance`` to the ball move radially out to it. Returns whether any moved.
+
+    A slot on the ball itself moves toward the own goal (-x), the supporter's side of it.
+    """
+    off = xy - np.array([bx, by])
+    d = np.hypot(off[:, 0], off[:, 1])
+    inside = d < clearance - 1e-9
+    if not np.any(inside):
+        return False
+    unit = np.where((d > 1e-9)[:, None], off / np.maximum(d, 1e-9)[:, None], np.array([-1.0, 0.0]))
+    xy[inside] = np.array([bx, by]) + clearance * unit[inside]
+    return True
 
 
 def _separate(xy: np.ndarray, min_sep: float) -> bool:

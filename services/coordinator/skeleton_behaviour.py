@@ -117,20 +117,24 @@ def decide(
     world: WorldModel | None,
     params: BehaviourParams | None = None,
     beamed: bool = False,
+    players: int | None = None,
 ) -> Action:
     """The action for this cycle from the agent's own percept, pose and world model.
 
-    ``beamed``: a beam was sent recently and may still be taking effect. Before
+    ``players``: the team size the kick-off formation is laid out for
+    (default the field's). ``beamed``: a beam was sent recently and may
+    still be taking effect. Before
     kick-off the agent beams whenever its pose estimate says it is not at its
     kick-off spot (a beam can be lost, e.g. answered after its cycle).
     """
     p = params or BehaviourParams()
+    players = field.players_per_team if players is None else players
     t = percept.server_time_s
     # A slow sinusoidal head scan keeps landmarks and the ball coming into view.
     pan = p.scan_amplitude * math.sin(2 * math.pi * t / p.scan_period_s)
     head = (pan, -0.3)
     if percept.play_mode in BEAM_MODES:
-        spot = kickoff_position(field, agent.unum, field.players_per_team)
+        spot = kickoff_position(field, agent.unum, players)
         away = pose is None or math.hypot(pose.x - spot[0], pose.y - spot[1]) > p.beam_tolerance
         if away and not beamed:
             return Action(agent, percept.cycle, beam=spot, walk=(0.0, 0.0, 0.0), head=head)
@@ -171,7 +175,7 @@ def decide(
         look = wrap_angle(math.atan2(by - pose.y, bx - pose.x) - pose.theta)
         return Action(agent, percept.cycle, walk=walk, head=(max(-1.5, min(1.5, look)), -0.4))
     # Otherwise hold a spot of the kick-off formation shifted with the ball, facing it.
-    hx, hy, _ = kickoff_position(field, agent.unum, field.players_per_team)
+    hx, hy, _ = kickoff_position(field, agent.unum, players)
     tx = hx + (0.0 if agent.unum == 1 else 0.5 * bx)
     ty = hy + (0.3 * by if agent.unum != 1 else max(-field.goal_half_width, min(field.goal_half_width, by)))
     tx, ty = field.clamp(tx, ty, margin=0.3)

@@ -3,24 +3,18 @@
 :func:`decide_action` turns one agent's role into an :class:`~shared.schemas.Action`:
 
 * fallen: get up (``Action.get_up``), nothing else;
-* Hero: walk behind the ball on the line from the opponent goal's centre
-  through it -- around the ball when in front of it, via a point beside it
-  and one diagonally behind it, so it never pushes the ball back -- then
-  kick toward the goal when in reach and aligned, unless an opponent
-  stands in the kick's lane (within ``kick_lane_half_width_m`` of the first
-  ``kick_lane_length_m`` of the ball's path) and the goal is farther than
-  ``shoot_range_m``: then dribble (walk through the ball along the aim). In
-  the embedded server a kick (~5 m of roll, then a 7 s chase) gains ground
-  about twice as fast as a dribble (closed-loop runs of one Hero from the
-  centre: 15 m in ~26 s kicking, 7-10 m in 30 s dribbling), so the Hero
-  dribbles only where a kick would hit a body;
-  in an opponent's set piece it waits ``set_piece_distance_m`` behind the ball;
+* Hero: :func:`~services.coordinator.hero_behaviour.hero_action` -- meet
+  the ball where it will stop, get behind it on the line from the opponent
+  goal's centre (round it when in front), kick it toward the goal as soon as
+  it is in the kick window (dribble where an opponent blocks the kick's
+  lane); in an opponent's set piece wait away from the ball;
 * goalie: stays on its goal line ``goalie_line_offset_m`` out, at the
   tracker's predicted goal-line crossing ``cross_y`` when the ball is rolling
   toward the goal mouth (clamped to the posts), else at its formation slot;
   always facing the ball (it steps sideways, never turns its back);
-* the others: walk to their slot facing the ball, round the ball (never
-  through it) when it lies on the way.
+* the others: walk to their slot facing the ball, round the ball at
+  ``avoid_ball_m`` (never through it, and out of the Hero's way: a player
+  inside that radius first steps straight away from the ball).
 
 Before kick-off and after a goal the skeleton's beam logic runs unchanged.
 
@@ -43,7 +37,7 @@ Wiring (one agent, each cycle)::
                            decision.vote.hero if decision.vote else None,
                            decision.vote.weight if decision.vote else 0.0)   # not in no-comm
     if text is not None:
-        tactician.remember_sent(channel.codec.decode(text), cycle)
+        tactician.remember_sent(channel.decode_sent(text), cycle)
     publish(decision.action)
 
 In the first turn (before every player has spoken once) agents still miss
@@ -55,6 +49,7 @@ Frame: the agent's team frame (own goal at negative x), metres, radians, seconds
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field as dataclass_field
 from enum import StrEnum
@@ -65,6 +60,7 @@ import numpy as np
 from shared.field import FieldModel, wrap_angle
 from shared.schemas import Action, AgentId, BallEstimate, Percept, Pose, TeamReport, WorldModel
 from shared.team_message import Role, TeamMessage
+from services.coordinator.hero_behaviour import HeroParams, around_ball, hero_action
 from services.coordinator.formation import FormationKind, FormationParams, FormationSelector, make_formation
 from services.coordinator.hero_vote import (
     BallView,
@@ -114,25 +110,11 @@ class TacticsParams:
     behaviour: BehaviourParams = dataclass_field(default_factory=BehaviourParams)
     vote: VoteParams = dataclass_field(default_factory=VoteParams)
     formation: FormationParams = dataclass_field(default_factory=FormationParams)
-    #: the Hero goes round the ball at this radius when not behind it
-    clear_radius_m: float = 0.45
-    #: the others' paths keep this far from the ball
-    avoid_ball_m: float = 0.8
+    hero: HeroParams = dataclass_field(default_factory=HeroParams)
+    #: the others' paths keep this far from the ball (the formation keeps their slots farther)
+    avoid_ball_m: float = 2.0
     #: at the slot when this near (then only turn to the ball)
     arrive_m: float = 0.15
-    #: within this distance of the goal the Hero always shoots
-    shoot_range_m: float = 6.0
-    kick_lane_length_m: float = 3.0
-    kick_lane_half_width_m: float = 0.5
-    dribble_speed_mps: float = 0.6
-    #: dribble only this well aligned with the aim (rad) and this near the aim line (m)
-    dribble_align_rad: float = 0.3
-    dribble_lateral_m: float = 0.12
-    dribble_reach_m: float = 0.6
-    #: kick when the ball is this far in front of the body (m), this far sideways at most (m)
-    kick_reach_min_m: float = 0.12
-    kick_lateral_m: float = 0.12
-    set_piece_distance_m: float = 2.0
     goalie_line_offset_m: float = 0.3
     goalie_post_margin_m: float = 0.15
     #: a predicted crossing this far outside a post still moves the goalie (to the post)
@@ -144,10 +126,7 @@ class TacticsParams:
     delivery_cycles: int = 1
 
     def __post_init__(self) -> None:
-        for name in ("clear_radius_m", "avoid_ball_m", "arrive_m", "shoot_range_m", "kick_lane_length_m",
-                     "kick_lane_half_width_m",
-                     "dribble_speed_mps", "dribble_align_rad", "dribble_lateral_m", "dribble_reach_m",
-                     "kick_reach_min_m", "kick_lateral_m", "set_piece_distance_m", "goalie_line_offset_m",
+        for name in ("avoid_ball_m", "arrive_m", "goalie_line_offset_m",
                      "goalie_post_margin_m", "goalie_cross_slack_m", "max_report_age_s", "cycle_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
@@ -157,50 +136,23 @@ class TacticsParams:
 
 
 # --- geometry helpers ---------------------------------------------------------------------------
-def _around_ball(
-    start: tuple[float, float], goal: tuple[float, float], ball: tuple[float, float], radius: float
+def _way_to_slot(
+    start: tuple[float, float], slot: tuple[float, float], ball: tuple[float, float], radius: float
 ) -> tuple[float, float]:
-    """``goal``, or a waypoint beside the ball when the segment start -> goal passes within ``radius`` of it.
+    """The next waypoint from ``start`` to ``slot`` keeping ``radius`` from the ball.
 
-    The waypoint is ``ball + 1.2 radius n``, ``n`` the unit normal of the
-    segment on the side where the segment passes (left on an exact hit). A
-    goal within ``radius`` of the ball is taken as is (someone has to go there).
+    Inside the radius, and the way to the slot not leading away from the
+    ball, first step straight out of it (to ``1.2 radius``); otherwise
+    :func:`~services.coordinator.hero_behaviour.around_ball`.
     """
-    s, g, b = np.asarray(start), np.asarray(goal), np.asarray(ball)
-    d = g - s
-    length2 = float(d @ d)
-    if length2 < 1e-12 or np.hypot(*(g - b)) < radius or np.hypot(*(s - b)) < radius:
-        return goal
-    t = min(max(float((b - s) @ d) / length2, 0.0), 1.0)
-    closest = s + t * d
-    off = closest - b
-    if np.hypot(*off) >= radius:
-        return goal
-    normal = np.array([-d[1], d[0]]) / math.sqrt(length2)
-    if float(off @ normal) < 0.0:
-        normal = -normal
-    w = b + 1.2 * radius * normal
-    return (float(w[0]), float(w[1]))
-
-
-def _lane_blocked(
-    ball: tuple[float, float], aim: float, opponents: Sequence[tuple[float, float]], p: TacticsParams
-) -> bool:
-    """An opponent within ``kick_lane_half_width_m`` of the first ``kick_lane_length_m`` of the kick's path."""
-    if not opponents:
-        return False
-    rel = np.asarray(opponents, dtype=float) - np.asarray(ball)
-    along = rel[:, 0] * math.cos(aim) + rel[:, 1] * math.sin(aim)
-    across = -rel[:, 0] * math.sin(aim) + rel[:, 1] * math.cos(aim)
-    in_lane = (along > 0.0) & (along < p.kick_lane_length_m) & (np.abs(across) < p.kick_lane_half_width_m)
-    return bool(np.any(in_lane))
-
-
-def _body(pose: Pose, x: float, y: float) -> tuple[float, float]:
-    """(x, y) in the body frame of ``pose`` (forward, left)."""
-    c, s = math.cos(pose.theta), math.sin(pose.theta)
-    dx, dy = x - pose.x, y - pose.y
-    return c * dx + s * dy, -s * dx + c * dy
+    off = np.asarray(start, dtype=float) - np.asarray(ball, dtype=float)
+    d = float(np.hypot(*off))
+    if 1e-6 < d < radius and float(np.hypot(slot[0] - ball[0], slot[1] - ball[1])) >= radius:
+        to_slot = np.asarray(slot, dtype=float) - np.asarray(start, dtype=float)
+        if float(to_slot @ off) <= 0.5 * float(np.hypot(*to_slot)) * d:  # not within 60 deg of straight out
+            w = np.asarray(ball) + 1.2 * radius * off / d
+            return (float(w[0]), float(w[1]))
+    return around_ball(start, slot, ball, radius)
 
 
 def _look_at(pose: Pose, x: float, y: float, tilt: float) -> tuple[float, float]:
@@ -214,56 +166,6 @@ def _scan(t: float, p: BehaviourParams) -> tuple[float, float]:
 
 
 # --- the behaviour ---------------------------------------------------------------------------------
-def _hero_action(
-    agent: AgentId, cycle: int, field: FieldModel, pose: Pose, ball: tuple[float, float],
-    opponents: Sequence[tuple[float, float]], opponent_set_piece: bool, p: TacticsParams,
-) -> Action:
-    bx, by = ball
-    gx = field.opponent_goal_x
-    aim = math.atan2(0.0 - by, gx - bx)
-    ux, uy = math.cos(aim), math.sin(aim)
-    head = _look_at(pose, bx, by, -0.6)
-    if opponent_set_piece:
-        wx, wy = bx - p.set_piece_distance_m * ux, by - p.set_piece_distance_m * uy
-        wx, wy = _around_ball((pose.x, pose.y), (wx, wy), ball, p.set_piece_distance_m * 0.9)
-        face = math.atan2(by - pose.y, bx - pose.x)
-        return Action(agent, cycle, walk=walk_to(pose, wx, wy, face, p.behaviour), head=head)
-
-    rel_x, rel_y = _body(pose, bx, by)
-    heading_error = wrap_angle(aim - pose.theta)
-    # Along the aim (negative: behind the ball) and across it, from the ball to the player.
-    along = (pose.x - bx) * ux + (pose.y - by) * uy
-    across = -(pose.x - bx) * uy + (pose.y - by) * ux
-    b = p.behaviour
-    in_reach = p.kick_reach_min_m < rel_x < b.kick_reach and abs(rel_y) < p.kick_lateral_m
-    if in_reach and abs(heading_error) < b.kick_align:
-        near_goal = math.hypot(gx - bx, by) <= p.shoot_range_m
-        if near_goal or not _lane_blocked(ball, aim, opponents, p):
-            return Action(agent, cycle, kick=(b.kick_speed, heading_error), walk=(0.0, 0.0, 0.0), head=head)
-    behind = along < -0.05
-    if behind and abs(across) < p.dribble_lateral_m and -along < p.dribble_reach_m \
-            and abs(heading_error) < p.dribble_align_rad:
-        # Dribble: walk through the ball along the aim, steering back onto the aim line.
-        vy = max(-0.3, min(0.3, -2.0 * across))
-        omega = max(-b.max_turn, min(b.max_turn, b.turn_gain * heading_error))
-        c, s = math.cos(heading_error), math.sin(heading_error)
-        return Action(agent, cycle, walk=(p.dribble_speed_mps * c, vy + p.dribble_speed_mps * s, omega), head=head)
-
-    # Approach: beside the ball when in front of it, then diagonally behind it, then the approach point
-    # (each waypoint lies in the next stage, so the walk always progresses).
-    r = p.clear_radius_m
-    side = 1.0 if across >= 0.0 else -1.0
-    nx, ny = -uy * side, ux * side  # unit normal of the aim on the player's side
-    if along > 0.05:
-        wx, wy = bx + r * nx, by + r * ny
-    elif along > -b.approach_behind and abs(across) > 0.1:
-        k = r / math.sqrt(2.0)
-        wx, wy = bx + k * (nx - ux), by + k * (ny - uy)
-    else:
-        wx, wy = bx - b.approach_behind * ux, by - b.approach_behind * uy
-    return Action(agent, cycle, walk=walk_to(pose, wx, wy, aim, b), head=head)
-
-
 def _goalie_target(
     field: FieldModel, slot: tuple[float, float] | None, prediction: BallPrediction | None, p: TacticsParams
 ) -> tuple[float, float]:
@@ -291,19 +193,22 @@ def decide_action(
     prediction: BallPrediction | None = None,
     params: TacticsParams | None = None,
     beamed: bool = False,
+    players: int | None = None,
 ) -> Action:
     """This cycle's action for an agent in ``role`` with slot ``target_xy`` (module docstring).
 
     ``field`` in the agent's team frame; ``prediction``: the tracker's ball
     prediction (the goalie's crossing point); ``beamed``: a beam was sent
-    recently (the skeleton's beam logic). A field player without a slot
+    recently (the skeleton's beam logic); ``players``: the team size (default
+    the field's), for the kick-off spots. A field player without a slot
     holds its kick-off spot.
     """
     p = params or TacticsParams()
     b = p.behaviour
     cycle = percept.cycle
+    players = field.players_per_team if players is None else players
     if percept.play_mode in BEAM_MODES:
-        return skeleton_decide(agent, field, percept, pose, world, b, beamed=beamed)
+        return skeleton_decide(agent, field, percept, pose, world, b, beamed=beamed, players=players)
     if is_fallen(percept, b):
         return Action(agent, cycle, get_up=True, walk=(0.0, 0.0, 0.0), head=(0.0, 0.0))
     scan = _scan(percept.server_time_s, b)
@@ -317,7 +222,8 @@ def decide_action(
     if role == Role.HERO:
         opponents = [(pl.x, pl.y) for pl in (world.players if world else []) if not pl.teammate and not pl.lost]
         opp_set_piece = _opponent_set_piece(percept.play_mode, agent.side)
-        return _hero_action(agent, cycle, field, pose, ball, opponents, opp_set_piece, p)
+        return hero_action(agent, cycle, field, pose, ball, (ball_est.vx, ball_est.vy), opponents, opp_set_piece,
+                           p.hero, b)
 
     face = math.atan2(ball[1] - pose.y, ball[0] - pose.x)
     if role == Role.GOALIE:
@@ -327,15 +233,26 @@ def decide_action(
         head = _look_at(pose, ball[0], ball[1], -0.4)
     else:
         if target_xy is None:
-            hx, hy, _ = kickoff_position(field, agent.unum, field.players_per_team)
+            hx, hy, _ = kickoff_position(field, agent.unum, players)
             target_xy = (hx, hy)
         final = (float(target_xy[0]), float(target_xy[1]))
-        waypoint = _around_ball((pose.x, pose.y), final, ball, p.avoid_ball_m)
+        waypoint = _way_to_slot((pose.x, pose.y), final, ball, p.avoid_ball_m)
         walk = walk_to(pose, waypoint[0], waypoint[1], face, b)
         head = scan
     if waypoint == final and math.hypot(final[0] - pose.x, final[1] - pose.y) < p.arrive_m:
         walk = (0.0, 0.0, walk[2])  # at the slot: only keep turning to the ball
     return Action(agent, cycle, walk=walk, head=head)
+
+
+def _team_roles(roles: Sequence[int], players: int) -> list[int] | None:
+    """A heard role vector cut to the team's ``players`` entries; None when it does not fit.
+
+    The codec may be laid out for more players than the team has (11 slots
+    for a 3-player team): the extra entries are then ``UNKNOWN`` and dropped.
+    """
+    if len(roles) < players or any(int(r) != Role.UNKNOWN for r in roles[players:]):
+        return None
+    return [int(r) for r in roles[:players]]
 
 
 # --- the per-agent tactic core ------------------------------------------------------------------------
@@ -497,6 +414,11 @@ class Tactician:
         ball_view = BallView.from_estimate(ball_est) if ball_ok else None
         fallen = is_fallen(percept, p.behaviour)
         me = PlayerView.from_pose(pose, fallen, bool(ball_ok and ball_est.seen)) if pose is not None else None
+        if me is not None:
+            # Scored as the teammates score it: the message carries no heading, so they assume it faces
+            # the ball. Scoring itself with its own heading would make each agent rate itself differently
+            # from how it rates (and is rated by) the others, and the votes split.
+            me = dataclasses.replace(me, theta=None)
         mates = self._mates(world, fresh, cycle)
 
         # The Hero.
@@ -530,7 +452,8 @@ class Tactician:
             positions[me_unum] = (pose.x, pose.y)
         for m in mates:
             positions.setdefault(m.unum, (m.x, m.y))
-        vectors = {u: r.roles for u, r in fresh.items() if len(r.roles) == self.players}
+        vectors = {u: v for u, v in ((u, _team_roles(r.roles, self.players)) for u, r in fresh.items())
+                   if v is not None}
         plan = plan_roles(positions, formation, hero, vectors)
         role = plan.assignment.roles[me_unum - 1]
         target = plan.assignment.target_of(me_unum)
@@ -543,5 +466,6 @@ class Tactician:
                 )
             except TrackerInputError:
                 prediction = None
-        action = decide_action(self.agent, self.field, percept, pose, world, role, target, prediction, p, beamed)
+        action = decide_action(self.agent, self.field, percept, pose, world, role, target, prediction, p, beamed,
+                               self.players)
         return Decision(self.profile, hero, vote, kind, plan.proposal.roles, role, target, action, plan)

@@ -1,0 +1,176 @@
+"""Why a game's cycles do not have exactly one Hero: one seeded game, its non-single cycles broken down.
+
+    apollo3d bench hero [--players 3] [--seconds 20] [--seed 0] [--profile voting]
+                        [--opponent-profile no-comm] [--trace FILE.jsonl]
+
+One :func:`~deploy.game.run_game` (fast mode, embedded server, Zenoh) whose
+evaluator also keeps, per PlayOn cycle and side, what
+:func:`deploy.evaluation.hero_cycle_reason` needs: the ball and every
+player's true position, velocity and fallen flag. Printed (JSON, last line
+of stdout), per side:
+
+``hero``
+    the summary's Hero block (``single_hero_fraction``, ``breakdown`` by
+    reason, ``mean_players_near_ball``, ...).
+``runs``
+    the non-single cycles grouped into runs of consecutive cycles with the
+    same reason: per reason the number of runs and their median and longest
+    length (s) -- a few long runs (a chase after every kick) and many short
+    flickers (a vote flipping) call for different fixes.
+``nearest``
+    for the zero-Hero cycles, the median distance (m), speed (m/s) and
+    cosine between velocity and the direction to the ball of the standing
+    player nearest the ball; for the multi-Hero cycles the median distance
+    of the second Hero.
+
+``--trace`` also writes the per-cycle records (JSON lines) for a closer look.
+Deterministic for a seed up to the scheduling of the agents' processes
+(fast mode waits for every answer, so the game replays).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import tempfile
+from collections import defaultdict
+from typing import Any, Sequence
+
+import numpy as np
+
+import deploy.game as game
+from deploy.evaluation import GameEvaluator
+from shared.schemas import GroundTruth
+
+CYCLE_S = 0.02
+
+
+class TracingEvaluator(GameEvaluator):
+    """The game's evaluator, also keeping a compact record of every PlayOn cycle per side."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.records: list[dict[str, Any]] = []
+
+    def on_truth(self, truth: GroundTruth) -> None:
+        new_playon = truth.play_mode == "PlayOn" and truth.cycle not in self._truth
+        super().on_truth(truth)
+        if not new_playon:
+            return
+        for side, (heroes, reason) in self.last_heroes.items():
+            mine = [a for a in truth.agents if a.side == side]
+            self.records.append({
+                "cycle": truth.cycle,
+                "side": side,
+                "reason": reason,
+                "heroes": heroes,
+                "ball": [round(v, 3) for v in truth.ball[:2]],
+                "ball_v": [round(v, 3) for v in truth.ball_velocity[:2]],
+                "players": [[a.unum, round(a.x, 3), round(a.y, 3), round(a.vx, 3), round(a.vy, 3), a.fallen]
+                            for a in mine],
+            })
+        self.last_heroes.clear()
+
+
+def _nearest_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Medians of the nearest standing player's distance, speed and cosine (zero-Hero records)."""
+    d, v, c = [], [], []
+    for r in records:
+        bx, by = r["ball"]
+        standing = [p for p in r["players"] if not p[5]]
+        if not standing:
+            continue
+        p = min(standing, key=lambda p: math.hypot(bx - p[1], by - p[2]))
+        dist = math.hypot(bx - p[1], by - p[2])
+        speed = math.hypot(p[3], p[4])
+        d.append(dist)
+        v.append(speed)
+        c.append(((bx - p[1]) * p[3] + (by - p[2]) * p[4]) / (dist * speed) if dist * speed > 1e-9 else 0.0)
+    med = lambda xs: round(float(np.median(xs)), 3) if xs else None  # noqa: E731
+    return {"distance_m": med(d), "speed_mps": med(v), "cos_to_ball": med(c), "cycles": len(d)}
+
+
+def _runs(records: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Runs of consecutive cycles with the same non-single reason: count, median and longest length (s)."""
+    lengths: dict[str, list[int]] = defaultdict(list)
+    prev_cycle, prev_reason, n = None, None, 0
+    for r in records + [{"cycle": None, "reason": None}]:
+        if r["reason"] == prev_reason and prev_cycle is not None and r["cycle"] == prev_cycle + 1:
+            n += 1
+        else:
+            if prev_reason not in (None, "single"):
+                lengths[prev_reason].append(n)
+            n = 1
+        prev_cycle, prev_reason = r["cycle"], r["reason"]
+    return {
+        k: {"runs": len(v), "median_s": round(float(np.median(v)) * CYCLE_S, 3), "max_s": round(max(v) * CYCLE_S, 3)}
+        for k, v in sorted(lengths.items())
+    }
+
+
+def analyse(records: list[dict[str, Any]], side: str) -> dict[str, Any]:
+    """The ``runs`` and ``nearest`` figures of ``side`` (module docstring)."""
+    mine = [r for r in records if r["side"] == side]
+    zero = [r for r in mine if r["reason"].startswith("none")]
+    second = []
+    for r in mine:
+        if len(r["heroes"]) >= 2:
+            bx, by = r["ball"]
+            d = sorted(math.hypot(bx - p[1], by - p[2]) for p in r["players"] if p[0] in r["heroes"])
+            second.append(d[1])
+    return {
+        "runs": _runs(mine),
+        "nearest": {
+            "zero_hero": _nearest_stats(zero),
+            "multi_hero_second_distance_m": round(float(np.median(second)), 3) if second else None,
+        },
+    }
+
+
+def run(argv: Sequence[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="apollo3d bench hero", description=__doc__.splitlines()[0])
+    p.add_argument("--players", type=int, default=3)
+    p.add_argument("--seconds", type=float, default=20.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--profile", default="voting", choices=["voting", "nearest", "no-comm", "skeleton"])
+    p.add_argument("--opponent-profile", default="no-comm", choices=["voting", "nearest", "no-comm", "skeleton"])
+    p.add_argument("--trace", default="", help="write the per-cycle records here (JSON lines)")
+    p.add_argument("--json", action="store_true", help="accepted for symmetry with the other benches")
+    args = p.parse_args(list(argv) if argv is not None else None)
+
+    evaluator = TracingEvaluator()
+    monitor_class = game.GameMonitor
+
+    class TracingMonitor(monitor_class):  # type: ignore[misc, valid-type]
+        def __init__(self) -> None:
+            super().__init__()
+            self.evaluator = evaluator
+
+    n = args.players
+    plan = game.GamePlan(
+        seconds=args.seconds, fast=True, seed=args.seed,
+        teams=[game.TeamPlan("Apollo3D", "left", n, args.profile),
+               game.TeamPlan("Opponent", "right", n, args.opponent_profile)],
+        run_dir=tempfile.mkdtemp(prefix="bench-hero-"),
+    )
+    game.GameMonitor = TracingMonitor  # the bench's own process only: run_game builds its monitor from it
+    try:
+        summary = asyncio.run(game.run_game(plan))
+    finally:
+        game.GameMonitor = monitor_class
+    if args.trace:
+        with open(args.trace, "w") as f:
+            for r in evaluator.records:
+                f.write(json.dumps(r) + "\n")
+    out = {"players": n, "seconds": args.seconds, "seed": args.seed, "sides": {}}
+    for side in ("left", "right"):
+        team = summary["teams"][side]
+        out["sides"][side] = {"profile": team["profile"], "goals": team["goals"], "hero": team["hero"],
+                              **analyse(evaluator.records, side)}
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    run()

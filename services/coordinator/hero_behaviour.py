@@ -1,0 +1,250 @@
+"""The Hero's behaviour: get behind the ball, then kick it (or dribble it) toward the opponent goal.
+
+Frame: the agent's team frame (own goal at negative x, y to the left),
+metres, seconds, radians; body frame = x forward, y left. The walk and kick
+are the embedded server's effectors (:mod:`services.simulator.world`):
+a kick needs the ball centre 0.12-0.30 m in front of the body centre and at
+most 0.18 m to the side, may go up to 60 degrees off the body heading, gives
+the ball at most 6 m/s (it then rolls ``v / k`` ~ 5.7 m, ``k`` = 1.05 /s)
+and holds the kicker still for 0.6 s.
+
+Where the ball will be (the intercept)
+--------------------------------------
+A rolling ball slows as ``dv/dt = -k v``, so from ``b`` with velocity ``v``
+it is at ``b + v (1 - exp(-k t)) / k`` after ``t`` seconds. The Hero heads
+for that point at ``t`` = its walking time there, found by
+``intercept_iterations`` fixed-point steps ``t <- |p(t) - me| / walk_speed``
+(capped at ``intercept_max_s``): chasing a kicked ball it walks to where the
+ball stops instead of trailing behind it.
+
+Aim, approach, kick
+-------------------
+``aim`` is the direction from the (predicted) ball to the opponent goal's
+centre, ``u`` its unit vector. The Hero kicks as soon as the ball, moved on
+by its velocity over the kick's 0.2 s wind-up, lies in the kick window
+(``kick_reach_*``, a little inside the server's for the pose error) and
+``|aim - heading| < kick_max_angle_rad``: the kick direction relative to
+the body makes up the rest, so the Hero does not have to square up to the
+goal first. A ball rolling faster than ``kick_max_ball_speed_mps`` is not
+kicked (the prediction is too uncertain); a ball the Hero pushes along
+itself is, so it does not dribble into the opponents by accident.
+
+Not in reach, it walks to the approach point ``ball - approach_behind_m u``
+(the ball centre then sits in the middle of the kick window), via a point
+beside the ball when it is in front of it and one diagonally behind it
+(``clear_radius_m`` from the ball), so it never pushes the ball back
+toward its own goal. The last stage closes at ``min(max_speed,
+approach_gain_per_s * distance)``: the kick window is 0.16 m deep, so the
+walk need not crawl onto a point.
+
+Dribble instead of kicking when an opponent stands in the kick's lane
+(within ``kick_lane_half_width_m`` of its first ``kick_lane_length_m``) and
+the goal is farther than ``shoot_range_m``: walk through the ball along
+the aim, steering back onto the aim line. In an opponent's set piece the
+Hero waits ``set_piece_distance_m`` behind the ball.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from shared.field import FieldModel, wrap_angle
+from shared.schemas import Action, AgentId, Pose
+from services.coordinator.skeleton_behaviour import BehaviourParams, walk_to
+
+__all__ = ["HeroParams", "intercept_point", "lane_blocked", "around_ball", "hero_action"]
+
+
+@dataclass(frozen=True)
+class HeroParams:
+    """The Hero's gains and limits (m, m/s, s, rad; module docstring)."""
+
+    #: the Hero goes round the ball at this radius when not behind it
+    clear_radius_m: float = 0.45
+    #: lined up, the ball centre is this far in front of the body centre (mid kick window)
+    approach_behind_m: float = 0.2
+    approach_gain_per_s: float = 3.0
+    #: the kick window used (inside the server's 0.12-0.30 m, +-0.18 m, 60 degrees)
+    kick_reach_min_m: float = 0.13
+    kick_reach_max_m: float = 0.28
+    kick_lateral_m: float = 0.14
+    kick_max_angle_rad: float = 0.9
+    kick_speed_mps: float = 6.0
+    kick_windup_s: float = 0.2
+    kick_max_ball_speed_mps: float = 2.0
+    #: within this distance of the goal the Hero always shoots
+    shoot_range_m: float = 6.0
+    kick_lane_length_m: float = 3.0
+    kick_lane_half_width_m: float = 0.5
+    dribble_speed_mps: float = 0.6
+    #: dribble only this well aligned with the aim (rad) and this near the aim line (m)
+    dribble_align_rad: float = 0.3
+    dribble_lateral_m: float = 0.12
+    dribble_reach_m: float = 0.6
+    #: the ball's speed decay k (1/s), as the tracker's model and the server
+    ball_decay_per_s: float = 1.05
+    intercept_max_s: float = 4.0
+    intercept_iterations: int = 3
+    set_piece_distance_m: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name, v in vars(self).items():
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"HeroParams.{name} must be a finite number >= 0, got {v}")
+        if not self.kick_reach_min_m < self.kick_reach_max_m:
+            raise ValueError("HeroParams.kick_reach_min_m must be below kick_reach_max_m")
+        if self.ball_decay_per_s <= 0.0:
+            raise ValueError("HeroParams.ball_decay_per_s must be > 0")
+
+
+def _rolled(ball: tuple[float, float], velocity: tuple[float, float], t: float, k: float) -> tuple[float, float]:
+    """Where a ball rolling with ``velocity`` from ``ball`` is after ``t`` s (speed decay ``k``)."""
+    f = -math.expm1(-k * t) / k
+    return (ball[0] + velocity[0] * f, ball[1] + velocity[1] * f)
+
+
+def intercept_point(
+    me: tuple[float, float], ball: tuple[float, float], velocity: tuple[float, float],
+    walk_speed_mps: float, p: HeroParams | None = None,
+) -> tuple[float, float]:
+    """Where the ball will be when a player at ``me`` walking at ``walk_speed_mps`` gets there (module docstring)."""
+    p = p or HeroParams()
+    if not walk_speed_mps > 0.0:
+        raise ValueError(f"walk speed must be > 0 m/s, got {walk_speed_mps}")
+    point = ball
+    for _ in range(p.intercept_iterations):
+        t = min(math.hypot(point[0] - me[0], point[1] - me[1]) / walk_speed_mps, p.intercept_max_s)
+        point = _rolled(ball, velocity, t, p.ball_decay_per_s)
+    return point
+
+
+def lane_blocked(
+    ball: tuple[float, float], aim: float, opponents: Sequence[tuple[float, float]], length_m: float, half_width_m: float
+) -> bool:
+    """An opponent within ``half_width_m`` of the first ``length_m`` of the ball's path along ``aim``."""
+    if not opponents:
+        return False
+    rel = np.asarray(opponents, dtype=float).reshape(-1, 2) - np.asarray(ball)
+    along = rel[:, 0] * math.cos(aim) + rel[:, 1] * math.sin(aim)
+    across = -rel[:, 0] * math.sin(aim) + rel[:, 1] * math.cos(aim)
+    return bool(np.any((along > 0.0) & (along < length_m) & (np.abs(across) < half_width_m)))
+
+
+def around_ball(
+    start: tuple[float, float], goal: tuple[float, float], ball: tuple[float, float], radius: float
+) -> tuple[float, float]:
+    """``goal``, or a waypoint beside the ball when the segment start -> goal passes within ``radius`` of it.
+
+    The waypoint is ``ball + 1.2 radius n``, ``n`` the unit normal of the
+    segment on the side where the segment passes (left on an exact hit). A
+    goal or a start within ``radius`` of the ball is taken as is (someone
+    has to go there; from inside, the straight way out is the shortest).
+    """
+    s, g, b = np.asarray(start, dtype=float), np.asarray(goal, dtype=float), np.asarray(ball, dtype=float)
+    d = g - s
+    length2 = float(d @ d)
+    if length2 < 1e-12 or np.hypot(*(g - b)) < radius or np.hypot(*(s - b)) < radius:
+        return goal
+    t = min(max(float((b - s) @ d) / length2, 0.0), 1.0)
+    off = s + t * d - b
+    if np.hypot(*off) >= radius:
+        return goal
+    normal = np.array([-d[1], d[0]]) / math.sqrt(length2)
+    if float(off @ normal) < 0.0:
+        normal = -normal
+    w = b + 1.2 * radius * normal
+    return (float(w[0]), float(w[1]))
+
+
+def _body(pose: Pose, x: float, y: float) -> tuple[float, float]:
+    """(x, y) in the body frame of ``pose`` (forward, left)."""
+    c, s = math.cos(pose.theta), math.sin(pose.theta)
+    dx, dy = x - pose.x, y - pose.y
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def _look_at(pose: Pose, x: float, y: float, tilt: float) -> tuple[float, float]:
+    pan = wrap_angle(math.atan2(y - pose.y, x - pose.x) - pose.theta)
+    return (max(-1.5, min(1.5, pan)), tilt)
+
+
+def _close_in(pose: Pose, tx: float, ty: float, face: float, b: BehaviourParams, gain: float) -> tuple[float, float, float]:
+    """An omnidirectional walk onto (tx, ty) at ``min(max_speed, gain * distance)``, turning to ``face``."""
+    rx, ry = _body(pose, tx, ty)
+    dist = math.hypot(rx, ry)
+    speed = min(b.max_speed, gain * dist)
+    vx, vy = (speed * rx / dist, speed * ry / dist) if dist > 1e-6 else (0.0, 0.0)
+    omega = max(-b.max_turn, min(b.max_turn, b.turn_gain * wrap_angle(face - pose.theta)))
+    return vx, vy, omega
+
+
+def hero_action(
+    agent: AgentId,
+    cycle: int,
+    field: FieldModel,
+    pose: Pose,
+    ball: tuple[float, float],
+    ball_velocity: tuple[float, float],
+    opponents: Sequence[tuple[float, float]],
+    opponent_set_piece: bool,
+    p: HeroParams | None = None,
+    b: BehaviourParams | None = None,
+) -> Action:
+    """The Hero's action this cycle (module docstring); ``ball`` and ``ball_velocity`` from the tracker."""
+    p = p or HeroParams()
+    b = b or BehaviourParams()
+    gx = field.opponent_goal_x
+    head = _look_at(pose, ball[0], ball[1], -0.6)
+    if opponent_set_piece:
+        aim = math.atan2(-ball[1], gx - ball[0])
+        wx, wy = ball[0] - p.set_piece_distance_m * math.cos(aim), ball[1] - p.set_piece_distance_m * math.sin(aim)
+        wx, wy = around_ball((pose.x, pose.y), (wx, wy), ball, p.set_piece_distance_m * 0.9)
+        face = math.atan2(ball[1] - pose.y, ball[0] - pose.x)
+        return Action(agent, cycle, walk=walk_to(pose, wx, wy, face, b), head=head)
+
+    # The kick: the ball as it will be when the foot meets it.
+    speed = math.hypot(*ball_velocity)
+    at_foot = _rolled(ball, ball_velocity, p.kick_windup_s, p.ball_decay_per_s)
+    aim_now = math.atan2(-at_foot[1], gx - at_foot[0])
+    rel_x, rel_y = _body(pose, *at_foot)
+    kick_dir = wrap_angle(aim_now - pose.theta)
+    in_window = p.kick_reach_min_m < rel_x < p.kick_reach_max_m and abs(rel_y) < p.kick_lateral_m
+    blocked = math.hypot(gx - at_foot[0], at_foot[1]) > p.shoot_range_m and lane_blocked(
+        at_foot, aim_now, opponents, p.kick_lane_length_m, p.kick_lane_half_width_m)
+    if in_window and abs(kick_dir) < p.kick_max_angle_rad and speed < p.kick_max_ball_speed_mps and not blocked:
+        return Action(agent, cycle, kick=(p.kick_speed_mps, kick_dir), walk=(0.0, 0.0, 0.0), head=head)
+
+    # Where to meet the ball, and the line from there to the goal.
+    bx, by = intercept_point((pose.x, pose.y), ball, ball_velocity, b.max_speed, p)
+    aim = math.atan2(-by, gx - bx)
+    ux, uy = math.cos(aim), math.sin(aim)
+    along = (pose.x - bx) * ux + (pose.y - by) * uy  # negative: behind the ball
+    across = -(pose.x - bx) * uy + (pose.y - by) * ux
+    heading_error = wrap_angle(aim - pose.theta)
+    if blocked and along < -0.05 and abs(across) < p.dribble_lateral_m and -along < p.dribble_reach_m \
+            and abs(heading_error) < p.dribble_align_rad:
+        # Dribble: walk through the ball along the aim, steering back onto the aim line.
+        vy = max(-0.3, min(0.3, -2.0 * across))
+        omega = max(-b.max_turn, min(b.max_turn, b.turn_gain * heading_error))
+        c, s = math.cos(heading_error), math.sin(heading_error)
+        return Action(agent, cycle, walk=(p.dribble_speed_mps * c, vy + p.dribble_speed_mps * s, omega), head=head)
+
+    # Approach: beside the ball when in front of it, then diagonally behind it, then the approach point
+    # (each waypoint lies in the next stage, so the walk always progresses).
+    r = p.clear_radius_m
+    side = 1.0 if across >= 0.0 else -1.0
+    nx, ny = -uy * side, ux * side  # unit normal of the aim on the player's side
+    if along > 0.05:
+        wx, wy = bx + r * nx, by + r * ny
+    elif along > -p.approach_behind_m and abs(across) > 0.1:
+        k = r / math.sqrt(2.0)
+        wx, wy = bx + k * (nx - ux), by + k * (ny - uy)
+    else:
+        wx, wy = bx - p.approach_behind_m * ux, by - p.approach_behind_m * uy
+        if math.hypot(wx - pose.x, wy - pose.y) < 1.0:
+            return Action(agent, cycle, walk=_close_in(pose, wx, wy, aim, b, p.approach_gain_per_s), head=head)
+    return Action(agent, cycle, walk=walk_to(pose, wx, wy, aim, b), head=head)
