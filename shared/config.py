@@ -67,6 +67,9 @@ def zenoh_config(settings: ZenohSettings):
             conf["connect"]["timeout_ms"] = settings.connect_timeout_ms
             # Keep retrying for ever when the router goes away (a router restart).
             conf["connect"]["exit_on_failure"] = False
+            # Retry from 100 ms (Zenoh's default starts at 1 s): a restarted router has its
+            # clients back in about 0.3 s instead of a second or more.
+            conf["connect"]["retry"] = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
     if settings.listen:
         conf["listen"] = {"endpoints": list(settings.listen)}
     if settings.user:

@@ -294,6 +294,9 @@ class Service:
     """
 
     name: ClassVar[str] = "service"
+    #: declare the liveliness token when the service starts; a service that is only
+    #: useful once something happened (a first server frame) declares it itself
+    alive_at_start: ClassVar[bool] = True
 
     def __init__(self, team: str | None = None, unum: int | None = None) -> None:
         self.team = team
@@ -307,6 +310,7 @@ class Service:
         self.errors = RateLimitedLog(self.log)
         self._inboxes: list[Inbox] = []
         self._publishers: list[Publisher] = []
+        self._queryables: list[Any] = []
         self.bus: LocalBus | None = None
         self._token = None
         self._started = time.monotonic()
@@ -352,6 +356,49 @@ class Service:
         self._publishers.append(pub)
         return pub
 
+    def answer(self, key: str, latest: Callable[[], Message | None]) -> None:
+        """Answer every Zenoh query on ``key`` with ``latest()`` (no reply while it is None).
+
+        ``latest`` runs on a Zenoh thread: it must only read a reference the
+        event loop replaces (an immutable message), never change state.
+        """
+
+        def on_query(query) -> None:
+            message = latest()
+            if message is not None:
+                with contextlib.suppress(Exception):  # the querier may be gone already
+                    query.reply(key, message.encode())
+
+        self._queryables.append(self.session.declare_queryable(key, on_query))
+
+    async def ask(self, key: str, schema: type, timeout_s: float) -> Any | None:
+        """The first reply to a Zenoh query on ``key`` that decodes as ``schema``; None when none came in ``timeout_s``.
+
+        Zenoh's ``get`` hands replies over on a blocking channel, so it is read
+        in a worker thread and the event loop keeps running meanwhile.
+        """
+
+        def first_reply() -> bytes | None:
+            for reply in self.session.get(key, timeout=timeout_s):
+                if reply.ok is not None:
+                    return reply.ok.payload.to_bytes()
+            return None
+
+        payload = await asyncio.to_thread(first_reply)
+        if payload is None:
+            return None
+        try:
+            return decode(payload, schema)
+        except SchemaError as exc:
+            self.count("decode_errors")
+            self.errors.warning(f"decode:{key}", "dropped a reply that does not decode", key=key, error=str(exc))
+            return None
+
+    def declare_alive(self) -> None:
+        """Declare this service's liveliness token (once; :attr:`alive_at_start` does it at start)."""
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(keys.alive_key(self.team, self.unum, self.name))
+
     def status(self) -> ServiceStatus:
         return ServiceStatus(
             service=self.name,
@@ -372,7 +419,8 @@ class Service:
         self.bus = bus
         self.loop = asyncio.get_running_loop()
         status_pub = self.publisher(keys.status_key(self.team, self.unum, self.name))
-        self._token = session.liveliness().declare_token(keys.alive_key(self.team, self.unum, self.name))
+        if self.alive_at_start:
+            self.declare_alive()
         self.log.info("started", extra={"fields": {"pid": os.getpid()}})
         try:
             async with asyncio.TaskGroup() as tg:
@@ -399,6 +447,10 @@ class Service:
             inbox.close()
         for pub in self._publishers:
             pub.close()
+        for queryable in self._queryables:
+            with contextlib.suppress(Exception):
+                queryable.undeclare()
+        self._queryables.clear()
         if self._token is not None:
             with contextlib.suppress(Exception):
                 self._token.undeclare()
