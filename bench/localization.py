@@ -1,7 +1,9 @@
 """Benchmark: the localizer on seeded scenarios of the embedded server, against two baselines.
 
 ``apollo3d bench localization [--seed S] [--json] [--quick] [--particles N]``
-(or ``python -m bench.localization``) prints ONE JSON object (issue 4)::
+(or ``python -m bench.localization``) prints ONE JSON object (issue 4)
+(``--server rcssservermj``: the live rcssservermj benchmark of
+:mod:`bench.localization_mujoco` instead)::
 
     {"scenarios": {"standing"|"walking"|"turning"|"sideline"|"crowded"|"kidnap"|"fall":
                        {"rmse_m", "p95_m", "heading_rmse_deg", "recovery_s", ...}},
@@ -553,10 +555,22 @@ def run(argv: list[str] | None = None) -> dict:
     parser.add_argument("--json", action="store_true", help="print the result on one line")
     parser.add_argument("--quick", action="store_true", help="short scenarios (for tests)")
     parser.add_argument("--particles", type=int, default=1000, help="particles of every filter (default 1000)")
+    parser.add_argument("--server", choices=["embedded", "rcssservermj"], default="embedded",
+                        help="embedded: the seeded scenarios (default); rcssservermj: a live rcssservermj "
+                             "against its own truth (bench/localization_mujoco.py)")
+    parser.add_argument("--seconds", type=float, default=30.0, help="rcssservermj: simulated seconds (default 30)")
+    parser.add_argument("--players", type=int, default=3, help="rcssservermj: our standing agents (default 3)")
     args = parser.parse_args(argv)
     if args.particles < 10:
         parser.error(f"--particles must be at least 10, got {args.particles}")
-    result = run_benchmark(args.seed, quick=args.quick, particles=args.particles)
+    if args.server == "rcssservermj":
+        from bench.localization_mujoco import run_rcssservermj
+
+        if not 1 <= args.players <= 7:
+            parser.error(f"--players must be 1..7 on rcssservermj's 7-v-7 field, got {args.players}")
+        result = run_rcssservermj(args.seed, seconds=args.seconds, players=args.players)
+    else:
+        result = run_benchmark(args.seed, quick=args.quick, particles=args.particles)
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))
     return result
 

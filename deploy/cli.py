@@ -4,7 +4,8 @@ Subcommands: ``game`` (a full game on the embedded server), ``server`` (the
 embedded server alone), ``team`` (one team against a server someone else
 started), ``service <name>`` (one service, or ``agent`` for all of one agent
 in one process), ``router`` (a Zenoh router), ``bench <name>``, ``replay``, ``experiment hero``
-(seeded games of the coordinator's profiles).
+(seeded games of the coordinator's profiles), ``chaos`` (a game with seeded kills, next to one
+without) and ``soak`` (a long game's memory and lag).
 """
 
 from __future__ import annotations
@@ -24,7 +25,14 @@ BENCHES = {
     "channel_codec": "bench.channel_codec",
     "localization": "bench.localization",
     "tracking": "bench.tracking",
+    "hero": "bench.hero",
 }
+
+
+def _zenoh_overrides(sets: list[str]) -> tuple[list[str], list[str]]:
+    """``--set`` values split into the ``zenoh.*`` ones (without the prefix) and the others."""
+    ours = [s.split(".", 1)[1] for s in sets if s.startswith("zenoh.")]
+    return ours, [s for s in sets if not s.startswith("zenoh.")]
 
 
 def _zenoh_settings(
@@ -36,6 +44,8 @@ def _zenoh_settings(
     elif standalone_ok and not values:
         # No router named: run as an isolated peer (scouting is off), e.g. a server on its own.
         values = {"mode": "peer", "connect": []}
+    # zenoh.user / zenoh.password_file: the deploy's credentials (a file path, never the secret itself)
+    apply_overrides(values, _zenoh_overrides(getattr(args, "set", []) or [])[0])
     return load(ZenohSettings, values, prefix="zenoh.")
 
 
@@ -54,6 +64,7 @@ def cmd_service(args: argparse.Namespace) -> int:
     file_values = load_toml(args.config) if args.config else {}
     zsettings = _zenoh_settings(args, file_values)
     section = file_values.get("services", {})
+    service_sets = _zenoh_overrides(args.set)[1]
     names = list(AGENT_SERVICES) if args.name == "agent" else [args.name]
     if args.name != "agent" and args.name not in SERVICES:
         raise ConfigError(f"unknown service {args.name!r}; known: agent, {', '.join(SERVICES)}")
@@ -66,9 +77,9 @@ def cmd_service(args: argparse.Namespace) -> int:
         if scope == "agent" and args.unum:
             values["unum"] = args.unum
         if args.name == "agent":
-            overrides = [s.split(".", 1)[1] for s in args.set if s.startswith(name + ".")]
+            overrides = [s.split(".", 1)[1] for s in service_sets if s.startswith(name + ".")]
         else:
-            overrides = args.set
+            overrides = service_sets
         apply_overrides(values, overrides)
         services.append(build(name, values))
     asyncio.run(run_services(services, zsettings))
@@ -80,7 +91,7 @@ def cmd_router(args: argparse.Namespace) -> int:
     from shared.service import setup_logging
 
     setup_logging(args.log_level)
-    asyncio.run(run_router(args.listen, args.connect))
+    asyncio.run(run_router(args.listen, args.connect, args.access))
     return 0
 
 
@@ -94,7 +105,7 @@ def cmd_server(args: argparse.Namespace) -> int:
     values.update({"agent_port": args.port, "monitor_port": args.monitor_port, "seed": args.seed})
     if args.fast:
         values["mode"] = "fast"
-    apply_overrides(values, args.set)
+    apply_overrides(values, _zenoh_overrides(args.set)[1])
     settings = load(SimulatorSettings, values, prefix="simulator.")
     asyncio.run(run_services([SimulatorService(settings)], _zenoh_settings(args, file_values, standalone_ok=True)))
     return 0
@@ -102,6 +113,7 @@ def cmd_server(args: argparse.Namespace) -> int:
 
 def _plan_from_args(args: argparse.Namespace, teams) -> "Any":
     from deploy.game import GamePlan, TeamPlan
+    from deploy.hosts import load_hosts
 
     file_values = load_toml(args.config) if args.config else {}
     game = dict(file_values.get("game", {}))
@@ -114,10 +126,19 @@ def _plan_from_args(args: argparse.Namespace, teams) -> "Any":
         "json_output": args.json,
         "service_settings": file_values.get("services", {}),
         "simulator_settings": file_values.get("simulator", {}),
+        "access_control": bool(game.get("access_control", True)) and not args.no_access_control,
+        "secrets_dir": game.get("secrets_dir", ""),
+        "hosts": load_hosts(file_values.get("hosts")),
+        "host": args.host or "",
     }
     plan_values["teams"] = [TeamPlan(**t) for t in teams]
     if getattr(args, "server", None):
         plan_values["server_url"] = args.server
+    plan_values["server"] = getattr(args, "server_kind", None) or game.get("server", "embedded")
+    if "roll_ball_every_s" in game:
+        plan_values["roll_ball_every_s"] = float(game["roll_ball_every_s"])
+    if getattr(args, "monitor_port", None):
+        plan_values["monitor_port"] = args.monitor_port
     return GamePlan(**plan_values)
 
 
@@ -167,6 +188,18 @@ def cmd_replay(args: argparse.Namespace, rest: list[str]) -> int:
     return int(module.main(rest) or 0)
 
 
+def cmd_chaos(args: argparse.Namespace, rest: list[str]) -> int:
+    from deploy.chaos import main as chaos_main
+
+    return int(chaos_main(rest) or 0)
+
+
+def cmd_soak(args: argparse.Namespace, rest: list[str]) -> int:
+    from deploy.soak import main as soak_main
+
+    return int(soak_main(rest) or 0)
+
+
 def cmd_experiment(args: argparse.Namespace, rest: list[str]) -> int:
     from deploy.experiment import main as experiment_main
 
@@ -189,16 +222,25 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--config", help="TOML file with [game], [simulator], [services.<name>] tables")
         p.add_argument("--profile", default="voting", choices=["voting", "nearest", "no-comm", "skeleton"],
                        help="our coordinator's profile (default voting: the paper's Hero vote)")
+        p.add_argument("--no-access-control", action="store_true",
+                       help="no Zenoh authentication nor access-control rules (they are on by default)")
+        p.add_argument("--host", help="run only this [[hosts]] entry's share of the game (the TOML's hosts)")
 
-    p = sub.add_parser("game", help="a full game on the embedded server, with its report")
+    p = sub.add_parser("game", help="a full game on the embedded server (or rcssservermj), with its report")
     game_args(p)
+    p.add_argument("--server", dest="server_kind", choices=["embedded", "rcssservermj"], default=None,
+                   help="the server to start: embedded (default; SimSpark protocol) or rcssservermj "
+                        "(the league's MuJoCo server, pip install rcsssmj)")
     p.add_argument("--opponent", default="Opponent", help="the other team's name (same code)")
     p.add_argument("--opponent-profile", default="voting", choices=["voting", "nearest", "no-comm", "skeleton"])
     p.set_defaults(func=cmd_game)
 
     p = sub.add_parser("team", help="one team against a server someone else started")
     game_args(p)
-    p.add_argument("--server", required=True, help="server URL, e.g. simspark://127.0.0.1:3100")
+    p.add_argument("--server", required=True,
+                   help="server URL: simspark://HOST:PORT (rcssserver3d, 3100) or mujoco://HOST:PORT (rcssservermj, 60000)")
+    p.add_argument("--monitor-port", type=int, default=None,
+                   help="rcssservermj's monitor port for the ground truth (default: the agent port + 1)")
     p.set_defaults(func=cmd_team)
 
     p = sub.add_parser("server", help="the embedded SimSpark-compatible server")
@@ -220,6 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("router", help="a Zenoh router (one per host)")
     p.add_argument("--listen", action="append", default=None, help="endpoint to listen on (default tcp/127.0.0.1:7447)")
     p.add_argument("--connect", action="append", default=[], help="another host's router to connect to")
+    p.add_argument("--access", help="access file written by the deploy (<run_dir>/secrets/access.json): "
+                                    "usrpwd authentication and access-control rules")
     p.add_argument("--log-level", default="info")
     p.set_defaults(func=cmd_router)
 
@@ -234,6 +278,12 @@ def build_parser() -> argparse.ArgumentParser:
                        add_help=False)
     p.add_argument("which", help="hero")
     p.set_defaults(func=None, passthrough=cmd_experiment)
+    p = sub.add_parser("chaos", help="a game with seeded SIGKILLs of services and the router, next to one without",
+                       add_help=False)
+    p.set_defaults(func=None, passthrough=cmd_chaos)
+    p = sub.add_parser("soak", help="a long fast game: memory, cycle lag and dropped messages over time",
+                       add_help=False)
+    p.set_defaults(func=None, passthrough=cmd_soak)
     return parser
 
 

@@ -17,7 +17,10 @@ observer's ``role_conflicts`` (conflict onsets in PlayOn) and
 The deploy waits for every service's liveliness token, restarts a crashed
 process with backoff (counted), prints a one-line live status, and at the end
 writes ``summary.json`` into the run directory. Ctrl-C stops everything within
-a few seconds.
+a few seconds. During the game :class:`deploy.faults.LivenessWatch` restarts
+frozen processes, tells a router gap from deaths and times every recovery
+(the summary's ``faults``); ``run_game(plan, during=hook)`` runs a
+:data:`GameHook` alongside (``apollo3d chaos`` and ``soak`` are such hooks).
 """
 
 from __future__ import annotations
@@ -30,16 +33,21 @@ import signal
 import socket
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Awaitable, Callable
 
 from shared import keys
 from shared.config import ConfigError, ZenohSettings, zenoh_config
 from shared.framing import frame
 from shared.schemas import EstimateLog, GameClock, GroundTruth, SchemaError, ServiceStatus, decode
 
+from deploy.access import AccessFiles, ensure_access, principal_of
+from shared.platform import Platform, parse_server_url, platform_by_name, platform_of_server
+
 from deploy.evaluation import GameEvaluator
+from deploy.faults import LivenessWatch
+from deploy.hosts import HostPlan, Placement, process_of_alive_key, single_host, validate_hosts
 
 from deploy.registry import AGENT_SERVICES
 from deploy.supervisor import ProcessSpec, Supervisor
@@ -47,6 +55,7 @@ from deploy.supervisor import ProcessSpec, Supervisor
 log = logging.getLogger("deploy.game")
 
 LAYOUTS = ("process-per-service", "process-per-agent")
+SERVERS = ("embedded", "rcssservermj")
 #: one of each per team
 TEAM_SERVICES = ("channel_emulator", "observer")
 
@@ -76,16 +85,37 @@ class GamePlan:
         default_factory=lambda: [TeamPlan("Apollo3D", "left"), TeamPlan("Opponent", "right")]
     )
     run_dir: str = ""
-    #: an external server (simspark://host:port); empty: start the embedded one
+    #: an external server (simspark://host:port, mujoco://host:port); empty: start ``server``
     server_url: str = ""
+    #: the server the deploy starts when no server_url is given: "embedded" (ours, SimSpark
+    #: protocol) or "rcssservermj" (the league's MuJoCo server from PyPI, as a subprocess)
+    server: str = "embedded"
+    #: rcssservermj: roll the ball to a random spot this often in PlayOn (s; 0 never), so that
+    #: standing robots (no walk engine on real servers yet) still have a moving ball to track
+    roll_ball_every_s: float = 4.0
     monitor_port: int = 0
     start_timeout_s: float = 180.0
     json_output: bool = False
     #: extra settings per service name (the TOML's [services.<name>] tables)
     service_settings: dict[str, dict[str, Any]] = field(default_factory=dict)
     simulator_settings: dict[str, Any] = field(default_factory=dict)
+    #: Zenoh usrpwd authentication and per-principal access-control rules (deploy.access)
+    access_control: bool = True
+    #: where the credentials go (default <run_dir>/secrets); several hosts of one game share them
+    secrets_dir: str = ""
+    #: the TOML's [[hosts]] (deploy.hosts); empty: everything on this machine, one router
+    hosts: list[HostPlan] = field(default_factory=list)
+    #: run only this host's share of ``hosts`` (empty: every host's, here)
+    host: str = ""
 
     def __post_init__(self) -> None:
+        if self.server not in SERVERS:
+            raise ConfigError(f"server must be one of {', '.join(SERVERS)}, not {self.server!r}")
+        if self.server_url:
+            try:
+                parse_server_url(self.server_url)
+            except ValueError as exc:
+                raise ConfigError(str(exc)) from None
         if self.layout not in LAYOUTS:
             raise ConfigError(f"layout must be one of {', '.join(LAYOUTS)}, not {self.layout!r}")
         if self.seconds <= 0:
@@ -97,6 +127,38 @@ class GamePlan:
             keys.check_team_name(t.name)
             if not 1 <= t.players <= 11:
                 raise ConfigError(f"team {t.name}: players must be 1..11, not {t.players}")
+        if self.platform.name == "rcssservermj" and max(t.players for t in self.teams) > 11:
+            raise ConfigError("rcssservermj plays at most 11 per team")
+
+    @property
+    def embedded(self) -> bool:
+        """Whether the deploy starts the embedded server."""
+        return not self.server_url and self.server == "embedded"
+
+    @property
+    def starts_rcssservermj(self) -> bool:
+        """Whether the deploy starts an rcssservermj as a subprocess."""
+        return not self.server_url and self.server == "rcssservermj"
+
+    @property
+    def platform(self) -> Platform:
+        """The simulator the agents play on (robot, vision, field, codec)."""
+        if self.server_url:
+            return platform_of_server(parse_server_url(self.server_url)[0])
+        return platform_by_name("rcssservermj" if self.server == "rcssservermj" else "simspark")
+
+    @property
+    def field_name(self) -> str:
+        """The field model: rcssservermj plays 7 v 7 on 55 x 36 ("ssim" rules) and 11 v 11 on FIFA's 105 x 68."""
+        if self.platform.name == "rcssservermj" and max(t.players for t in self.teams) > 7:
+            return "rcssservermj_fifa"
+        return self.platform.field
+
+    @property
+    def team_services(self) -> tuple[str, ...]:
+        """The per-team services: on rcssservermj neither the emulator (it knows SimSpark's rules
+        only) nor the observer (it needs the speakers' echoes, which rcssservermj does not send)."""
+        return TEAM_SERVICES if self.platform.name == "simspark" else ()
 
 
 def free_port() -> int:
@@ -192,18 +254,39 @@ class GameMonitor:
 
 def expected_alive(plan: GamePlan, embedded: bool) -> dict[str, list[str]]:
     """The liveliness keys the game needs, by group ("game" and each team name)."""
-    out: dict[str, list[str]] = {"game": [keys.game_alive("simulator")] if embedded else []}
+    game = [keys.game_alive("simulator")] if embedded else []
+    if plan.platform.name == "rcssservermj":
+        game.append(keys.game_alive("mujoco_monitor"))
+    out: dict[str, list[str]] = {"game": game}
     for team in plan.teams:
         out[team.name] = [
             keys.agent_alive(team.name, unum, svc) for unum in range(1, team.players + 1) for svc in AGENT_SERVICES
-        ] + [keys.team_alive(team.name, svc) for svc in TEAM_SERVICES]
+        ] + [keys.team_alive(team.name, svc) for svc in plan.team_services]
     return out
 
 
-def process_specs(plan: GamePlan, router: str, server_url: str, embedded_ports: tuple[int, int] | None) -> list[ProcessSpec]:
-    """The processes of a game, in start order (router excluded)."""
+#: the Zenoh arguments of a process, from its (team, unum, service); see run_game
+JoinArgs = Callable[[str | None, int | None, str], list[str]]
+
+
+def process_specs(
+    plan: GamePlan,
+    router: str,
+    server_url: str,
+    embedded_ports: tuple[int, int] | None,
+    join: JoinArgs | None = None,
+    mujoco_ports: tuple[int, int] | None = None,
+) -> list[ProcessSpec]:
+    """The processes of a game, in start order (router excluded).
+
+    ``embedded_ports`` (agent, monitor): the embedded server's, when it plays;
+    ``mujoco_ports`` (agent, monitor): an rcssservermj the deploy starts.
+
+    ``join(team, unum, service)``: how that process joins Zenoh (its host's
+    router, its credentials); default ``--router <router>`` for all.
+    """
     specs: list[ProcessSpec] = []
-    common = ["--router", router]
+    join = join or (lambda _team, _unum, _service: ["--router", router])
     if embedded_ports is not None:
         agent_port, monitor_port = embedded_ports
         sim = {
@@ -216,12 +299,16 @@ def process_specs(plan: GamePlan, router: str, server_url: str, embedded_ports: 
             **{f"team_{t.side}": t.name for t in plan.teams},
             **plan.simulator_settings,
         }
-        specs.append(ProcessSpec("simulator", _cli("service", "simulator", *common, *_sets(sim)), alive_keys=[keys.game_alive("simulator")]))
+        specs.append(ProcessSpec("simulator", _cli("service", "simulator", *join(None, None, "simulator"), *_sets(sim)), alive_keys=[keys.game_alive("simulator")]))
+    specs += mujoco_specs(plan, server_url, join, mujoco_ports)
     names = [t.name for t in plan.teams]
     for team in plan.teams:
+        if not plan.team_services:
+            break
         others = [n for n in names if n != team.name]
         channel = {
             "opponent": others[0] if others else "",
+            "players": team.players,
             # With a real server the server carries the messages; the emulator only predicts them.
             "mode": "emulate" if embedded_ports is not None else "shadow",
             **plan.service_settings.get("channel_emulator", {}),
@@ -229,18 +316,22 @@ def process_specs(plan: GamePlan, router: str, server_url: str, embedded_ports: 
         specs.append(
             ProcessSpec(
                 f"{team.name}-channel",
-                _cli("service", "channel_emulator", *common, "--team", team.name, *_sets(channel)),
+                _cli("service", "channel_emulator", *join(team.name, None, "channel_emulator"), "--team", team.name,
+                     *_sets(channel)),
                 alive_keys=[keys.team_alive(team.name, "channel_emulator")],
             )
         )
         specs.append(
             ProcessSpec(
                 f"{team.name}-observer",
-                _cli("service", "observer", *common, "--team", team.name,
-                     *_sets(dict(plan.service_settings.get("observer", {})))),
+                _cli("service", "observer", *join(team.name, None, "observer"), "--team", team.name,
+                     *_sets({"players": team.players, "schedule_players": team.players,
+                             "field": plan.field_name, **plan.service_settings.get("observer", {})})),
                 alive_keys=[keys.team_alive(team.name, "observer")],
             )
         )
+    # What the cores must know of the simulator: its robot, vision noise, field and codec.
+    where = {"platform": plan.platform.name, "field": plan.field_name}
     for team in plan.teams:
         for unum in range(1, team.players + 1):
             per_service = {
@@ -254,13 +345,18 @@ def process_specs(plan: GamePlan, router: str, server_url: str, embedded_ports: 
                     ),
                     **plan.service_settings.get("agent_io", {}),
                 },
-                "localizer": {"seed": plan.seed, **plan.service_settings.get("localizer", {})},
-                "tracker": dict(plan.service_settings.get("tracker", {})),
-                "coordinator": {"profile": team.profile, **plan.service_settings.get("coordinator", {})},
+                "localizer": {"seed": plan.seed, **where, **plan.service_settings.get("localizer", {})},
+                "tracker": {**where, **plan.service_settings.get("tracker", {})},
+                "coordinator": {
+                    "profile": team.profile,
+                    "players": team.players,
+                    **where,
+                    **plan.service_settings.get("coordinator", {}),
+                },
             }
             ident = ["--team", team.name, "--unum", str(unum)]
             if plan.layout == "process-per-agent":
-                argv = _cli("service", "agent", *common, *ident)
+                argv = _cli("service", "agent", *join(team.name, unum, "agent"), *ident)
                 for svc, values in per_service.items():
                     argv += [a.replace("--set", "--set") for a in _sets({f"{svc}.{k}": v for k, v in values.items()})]
                 specs.append(
@@ -275,10 +371,57 @@ def process_specs(plan: GamePlan, router: str, server_url: str, embedded_ports: 
                     specs.append(
                         ProcessSpec(
                             f"{team.name}-{unum}-{svc}",
-                            _cli("service", svc, *common, *ident, *_sets(per_service[svc])),
+                            _cli("service", svc, *join(team.name, unum, svc), *ident, *_sets(per_service[svc])),
                             alive_keys=[keys.agent_alive(team.name, unum, svc)],
                         )
                     )
+    return specs
+
+
+def mujoco_specs(
+    plan: GamePlan, server_url: str, join: JoinArgs, mujoco_ports: tuple[int, int] | None
+) -> list[ProcessSpec]:
+    """rcssservermj (when the deploy starts it) and its monitor link, which gates the agents' start.
+
+    The server runs in ``<run_dir>/rcssservermj`` (it writes its logs into its
+    working directory), headless, in sync mode when the game is fast, with
+    FIFA rules (11 per team, 105 x 68) for more than 7 players a side.
+    """
+    if plan.platform.name != "rcssservermj":
+        return []
+    specs = []
+    if mujoco_ports is not None:
+        agent_port, monitor_port = mujoco_ports
+        workdir = Path(plan.run_dir) / "rcssservermj"
+        workdir.mkdir(parents=True, exist_ok=True)
+        argv = [sys.executable, "-m", "rcsssmj", "--no-render", "--aport", str(agent_port), "--mport", str(monitor_port)]
+        if plan.fast:
+            argv.append("--no-realtime")
+        if plan.field_name == "rcssservermj_fifa":
+            argv += ["--rules", "fifa"]
+        # A crashed server is not restarted under a running game: its agents would join a new game.
+        specs.append(ProcessSpec("rcssservermj", argv, cwd=str(workdir), restart=False))
+        monitor = f"127.0.0.1:{monitor_port}"
+    else:
+        _, host, port = parse_server_url(server_url)
+        monitor = f"{host}:{plan.monitor_port or port + 1}"
+    settings = {
+        "monitor": monitor,
+        "seed": plan.seed,
+        # Our own server: we are its referee (kick-off) and roll the ball; someone else's: we only watch.
+        # (3 s after both teams are in: beamed robots sway for a second or two after the beam)
+        **({"kick_off_after_s": 3.0, "roll_ball_every_s": plan.roll_ball_every_s} if mujoco_ports else {}),
+        **plan.service_settings.get("mujoco_monitor", {}),
+    }
+    specs.append(
+        ProcessSpec(
+            "mujoco_monitor",
+            _cli("service", "mujoco_monitor", *join(None, None, "mujoco_monitor"), *_sets(settings)),
+            alive_keys=[keys.game_alive("mujoco_monitor")],
+            # rcsssmj 0.2.1 crashes when an agent joins before its first simulation step
+            gate=True,
+        )
+    )
     return specs
 
 
@@ -416,11 +559,30 @@ def build_summary(
             "decode_errors": _sum_counter(statuses, "decode_errors"),
             "decision_timeouts": _sum_counter(io, "decision_timeouts"),
             "late_actions": _sum_counter(io, "late_actions"),
+            # actions the server has no effector for (walk, kick, get-up on a real server), by kind
+            "unavailable_actions": {
+                k[len("unavailable_"):]: _sum_counter(io, k)
+                for k in sorted({k for st in io for k in st.counters if k.startswith("unavailable_")})
+            },
         }
         summary["teams"][side]["hero"] = hero_summary(mon, team)
         channel = mon.status.get(keys.team_status(team.name, "channel_emulator"))
         if channel is not None:
             summary["teams"][side]["channel"] = channel_summary(channel)
+        elif plan.platform.name != "simspark":
+            # No emulator: what the server carried, as the agents counted it.
+            coordinators = [st for st in statuses if st.service == "coordinator"]
+            summary["teams"][side]["channel"] = {
+                "said": _sum_counter(io, "says_sent"),
+                "heard": _sum_counter(io, "hears_published"),
+                "reports_decoded": _sum_counter(coordinators, "reports_published"),
+                "rejected": {
+                    k[len("says_rejected_"):]: v
+                    for st in io
+                    for k, v in st.counters.items()
+                    if k.startswith("says_rejected_")
+                },
+            }
     left = summary["teams"].get("left", {})
     if "channel" in left:
         # Our team's channel figures at the top level (the issue's `channel.*` keys).
@@ -429,6 +591,17 @@ def build_summary(
         summary["hero"] = left["hero"]
     summary.update(mon.evaluator.summary())
     summary["bad_payloads"] = mon.bad_payloads
+    monitor = mon.status.get(keys.game_status("mujoco_monitor"))
+    if monitor is not None:
+        summary["rcssservermj"] = {
+            k: v for k, v in monitor.counters.items()
+            if k in ("frames", "truth_published", "parse_errors", "kick_offs", "drop_balls", "ball_rolls")
+        }
+        proc = sup.children.get("rcssservermj")
+        if proc is not None:
+            # still running at the end (the deploy stops it afterwards), and its exits before that
+            summary["rcssservermj"]["running_at_end"] = sup.running("rcssservermj")
+            summary["rcssservermj"]["exits"] = list(proc.exits)
     sim = mon.status.get(keys.game_status("simulator"))
     if sim is not None:
         summary["simulator"] = {
@@ -437,18 +610,130 @@ def build_summary(
     return summary
 
 
-async def run_game(plan: GamePlan) -> dict[str, Any]:
-    """Play the game the plan describes; returns (and writes) the summary."""
+@dataclass
+class GameNetwork:
+    """Where the processes of a game run and how they join Zenoh (hosts, routers, credentials).
+
+    ``local``: the hosts whose share this deploy runs (every host, or the one
+    ``plan.host`` names); each gets its own router. The deploy's own session
+    is a client of ``router`` (its host's) with the ``deploy`` credentials.
+    """
+
+    placement: Placement
+    local: list[HostPlan]
+    access: AccessFiles | None
+    #: the embedded server's (agent, monitor) ports and address; None with an external server
+    server_ports: tuple[int, int] | None
+    server_address: str
+
+    @classmethod
+    def for_plan(cls, plan: GamePlan, run_dir: Path) -> "GameNetwork":
+        embedded = plan.embedded
+        teams = [(t.name, t.players) for t in plan.teams]
+        if plan.hosts:
+            placement = validate_hosts(plan.hosts, teams, embedded)
+        elif plan.host:
+            raise ConfigError(f"--host {plan.host}: the configuration describes no [[hosts]]")
+        else:
+            placement = single_host(teams, f"tcp/127.0.0.1:{free_port()}", embedded)
+        local = [placement.host(plan.host)] if plan.host else list(placement.hosts)
+        server = placement.server_host
+        ports = None
+        if embedded and server is not None:
+            # Several hosts agree on the server's ports beforehand; alone, any free pair will do.
+            ports = (server.server_port, server.monitor_port) if plan.hosts else (
+                free_port(), plan.monitor_port or free_port())
+        access = None
+        if plan.access_control:
+            access = ensure_access(
+                plan, plan.secrets_dir or run_dir / "secrets", routers=[h.listen for h in placement.hosts]
+            )
+        return cls(placement, local, access, ports, server.address if server else "127.0.0.1")
+
+    @property
+    def router(self) -> str:
+        """The router of this deploy's own session."""
+        names = [h.name for h in self.local]
+        deploy = self.placement.deploy_host
+        return (deploy if deploy.name in names else self.local[0]).listen
+
+    def join(self, team: str | None, unum: int | None, service: str) -> list[str]:
+        """A process's Zenoh arguments: its host's router and its credentials (file paths only)."""
+        argv = ["--router", self.placement.host_of(team, unum, service).listen]
+        if self.access is not None:
+            argv += self.access.zenoh_sets(principal_of(team, unum, service))
+        return argv
+
+    def runs_here(self, spec: ProcessSpec) -> bool:
+        if not spec.alive_keys:  # a server process of ours (rcssservermj) runs with its monitor link
+            team, unum, service = None, None, "mujoco_monitor"
+        else:
+            team, unum, service = process_of_alive_key(spec.alive_keys[0])
+        return self.placement.host_of(team, unum, service).name in {h.name for h in self.local}
+
+    @property
+    def runs_server(self) -> bool:
+        server = self.placement.server_host
+        return server is not None and server.name in {h.name for h in self.local}
+
+    def router_specs(self) -> list[ProcessSpec]:
+        specs = []
+        for h in self.local:
+            argv = _cli("router", "--listen", h.listen, *[a for e in h.connect for a in ("--connect", e)])
+            if self.access is not None:
+                argv += ["--access", str(self.access.access_file)]
+            specs.append(ProcessSpec("router" if len(self.placement.hosts) == 1 else f"router-{h.name}", argv))
+        return specs
+
+    def deploy_settings(self) -> ZenohSettings:
+        if self.access is None:
+            return ZenohSettings(connect=[self.router])
+        from deploy.access import DEPLOY
+
+        return ZenohSettings(
+            connect=[self.router], user=DEPLOY, password_file=str(self.access.password_file(DEPLOY))
+        )
+
+
+@dataclass
+class GameContext:
+    """What a :data:`GameHook` gets while the game plays: the plan, the processes, the deploy's view."""
+
+    plan: GamePlan
+    supervisor: Supervisor
+    monitor: GameMonitor
+    session: Any
+    watch: LivenessWatch
+    #: set it to end the game now (a normal end, not an interruption)
+    finish: asyncio.Event = field(default_factory=asyncio.Event)
+
+
+#: run_game's extension point (chaos, soak): a coroutine run from "every service alive" to the
+#: end of the game, then cancelled; an exception it raises ends the game and is raised.
+GameHook = Callable[[GameContext], Awaitable[None]]
+
+
+async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, Any]:
+    """Play the game the plan describes (running ``during`` alongside); returns (and writes) the summary."""
     import zenoh
 
     run_dir = Path(plan.run_dir or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-seed{plan.seed}")
     run_dir.mkdir(parents=True, exist_ok=True)
-    sup = Supervisor(run_dir)
-    router_port = free_port()
-    router = f"tcp/127.0.0.1:{router_port}"
-    embedded = not plan.server_url
-    ports = (free_port(), plan.monitor_port or free_port()) if embedded else None
-    server_url = plan.server_url or f"simspark://127.0.0.1:{ports[0]}"
+    # Two standby interpreters serve restarts in a fraction of a second (deploy.standby).
+    sup = Supervisor(run_dir, standbys=2)
+    net = GameNetwork.for_plan(plan, run_dir)
+    router = net.router
+    embedded = plan.embedded
+    ports = net.server_ports
+    mujoco_ports = (free_port(), free_port()) if plan.starts_rcssservermj else None
+    if mujoco_ports is not None:
+        plan = replace(plan, run_dir=str(run_dir))
+        server_url = f"mujoco://127.0.0.1:{mujoco_ports[0]}"
+    else:
+        server_url = plan.server_url or f"simspark://{net.server_address}:{ports[0]}"
+    if plan.hosts and embedded:
+        # The server listens where the other hosts' agents can reach it.
+        plan = replace(plan, simulator_settings={"host": net.server_address, **plan.simulator_settings})
     expected = expected_alive(plan, embedded)
     expected_total = sum(len(v) for v in expected.values())
     stop = asyncio.Event()
@@ -463,13 +748,20 @@ async def run_game(plan: GamePlan) -> dict[str, Any]:
     wall0 = time.monotonic()
     first_clock: GameClock | None = None
     interrupted = False
+    side_tasks: list[asyncio.Task] = []
+    watch: LivenessWatch | None = None
     try:
-        await sup.start(ProcessSpec("router", _cli("router", "--listen", router)))
-        await wait_for_router(router)
-        session = zenoh.open(zenoh_config(ZenohSettings(connect=[router])))
-        mon.start(session)
-        for spec in process_specs(plan, router, server_url, ports):
+        for spec in net.router_specs():
             await sup.start(spec)
+        for host in net.local:
+            await wait_for_router(host.listen)
+        session = zenoh.open(zenoh_config(net.deploy_settings()))
+        mon.start(session)
+        for spec in process_specs(plan, router, server_url, ports, join=net.join, mujoco_ports=mujoco_ports):
+            if net.runs_here(spec):
+                await sup.start(spec)
+                if spec.gate:
+                    await _wait_alive(mon, sup, spec, stop, plan.start_timeout_s)
         # Every service up (liveliness) before the clock matters.
         deadline = time.monotonic() + plan.start_timeout_s
         all_keys = [k for v in expected.values() for k in v]
@@ -481,8 +773,16 @@ async def run_game(plan: GamePlan) -> dict[str, Any]:
                 raise RuntimeError(f"{len(missing)} services did not come up, e.g. {missing[:3]}")
             await asyncio.sleep(0.1)
         log.info("all services alive", extra={"fields": {"services": expected_total}})
+        # From here on a frozen process is restarted and every outage timed (deploy.faults).
+        watch = LivenessWatch(sup, mon, session)
+        side_tasks.append(loop.create_task(watch.run(), name="liveness-watch"))
+        context = GameContext(plan, sup, mon, session, watch)
+        if during is not None:
+            side_tasks.append(loop.create_task(during(context), name="game-hook"))
         last_print = 0.0
-        while not stop.is_set():
+        while not stop.is_set() and not context.finish.is_set():
+            if any(t.done() and not t.cancelled() and t.exception() is not None for t in side_tasks):
+                break
             clock = mon.clock
             if clock is not None and first_clock is None:
                 first_clock = clock
@@ -497,19 +797,25 @@ async def run_game(plan: GamePlan) -> dict[str, Any]:
             await asyncio.sleep(0.05)
         interrupted = stop.is_set()
         wall_seconds = time.monotonic() - wall0
+        await _end_side_tasks(side_tasks)
         if interactive:
             print(file=sys.stderr)
         # Freeze the game, then give every service one status period to report its final counters.
-        if embedded and ports is not None:
+        if embedded and ports is not None and net.runs_server:
             with contextlib.suppress(OSError):
-                await send_trainer("127.0.0.1", ports[1], "(killsim)")
+                await send_trainer(net.server_address, ports[1], "(killsim)")
         final_clock = mon.clock
         await asyncio.sleep(1.3)
         if final_clock is not None:
             mon.clock = final_clock
         summary = build_summary(plan, mon, sup, expected, wall_seconds, first_clock)
         summary["interrupted"] = interrupted
+        summary["faults"] = watch.summary()
+        summary["access_control"] = net.access is not None
+        summary["hosts"] = {h.name: h.listen for h in net.local}
     finally:
+        for task in side_tasks:
+            task.cancel()
         mon.close()
         if session is not None:
             session.close()
@@ -519,6 +825,27 @@ async def run_game(plan: GamePlan) -> dict[str, Any]:
                 loop.remove_signal_handler(sig)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+async def _wait_alive(mon: GameMonitor, sup: Supervisor, spec: ProcessSpec, stop: asyncio.Event, timeout_s: float) -> None:
+    """Wait for ``spec``'s liveliness tokens (a gate: the processes after it need it up)."""
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set() and not all(k in mon.alive for k in spec.alive_keys):
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{spec.name} did not come up within {timeout_s:.0f} s (see its log)")
+        for name, child in sup.children.items():
+            if child.spec.restart is False and child.exits:
+                raise RuntimeError(f"{name} exited with {child.exits[-1]} at start (see {sup.run_dir}/logs/{name}.log)")
+        await asyncio.sleep(0.05)
+
+
+async def _end_side_tasks(tasks: list[asyncio.Task]) -> None:
+    """Cancel the watch and the hook at the end of the game; an exception of theirs is raised here."""
+    for task in tasks:
+        task.cancel()
+    for task in tasks:
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
 
 
 def print_summary(summary: dict[str, Any], as_json: bool) -> None:
@@ -538,4 +865,10 @@ def print_summary(summary: dict[str, Any], as_json: bool) -> None:
             f"services {sv['alive']}/{sv['expected']} alive, {sv['restarts']} restarts  "
             f"percepts {t['percepts']['published']} ({t['percepts']['parse_errors']} parse errors)"
         )
+    faults = summary.get("faults")
+    if faults and (faults["restarts"] or faults["router_restarts"] or faults["router_gaps"]):
+        rec = faults["recovery_s"]
+        print(f"  faults: {faults['restarts']} restarts ({faults['frozen_restarts']} frozen), "
+              f"{faults['router_restarts']} router restarts, {len(faults['router_gaps'])} router gaps, "
+              f"recovery median {rec['median']} s max {rec['max']} s of game time")
     print(f"  summary: {summary['run_dir']}/summary.json")

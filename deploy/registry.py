@@ -57,6 +57,12 @@ def _observer():
     return ObserverService, ObserverSettings
 
 
+def _mujoco_monitor():
+    from services.mujoco_monitor.service import MujocoMonitorService, MujocoMonitorSettings
+
+    return MujocoMonitorService, MujocoMonitorSettings
+
+
 def _simulator():
     from services.simulator.server import SimulatorService, SimulatorSettings
 
@@ -71,6 +77,9 @@ SERVICES: dict[str, ServiceEntry] = {
         ServiceEntry("tracker", "agent", _tracker, "Kalman tracking of the ball and the players"),
         ServiceEntry("coordinator", "agent", _coordinator, "decisions: behaviour and actions"),
         ServiceEntry("simulator", "game", _simulator, "the embedded SimSpark-compatible server"),
+        ServiceEntry(
+            "mujoco_monitor", "game", _mujoco_monitor, "rcssservermj's monitor: ground truth, trainer, kick-off"
+        ),
         ServiceEntry(
             "channel_emulator", "team", _channel_emulator, "the team's say/hear channel (server rules, or a shadow)"
         ),

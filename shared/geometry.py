@@ -130,16 +130,21 @@ def camera_from_joints(
     joints_rad: dict[str, float],
     acc_mps2: tuple[float, float, float] | None = None,
     torso_height: float | None = None,
+    attitude: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The camera pose in the body frame from a percept's joint angles (and accelerometer).
+    """The camera pose in the body frame from a percept's joint angles (and torso attitude).
 
-    The neck pan/tilt come from the robot's joint names; torso roll/pitch from
-    the accelerometer when given (see :func:`torso_tilt_from_acc`), else upright.
+    The neck pan/tilt come from the robot's joint names; torso (roll, pitch)
+    from ``attitude`` (radians, e.g. :class:`shared.attitude.AttitudeFilter`)
+    when given, else from the accelerometer alone (see
+    :func:`torso_tilt_from_acc`), else upright.
     """
     pan = joints_rad.get(robot.pan_joint, 0.0)
     tilt = robot.tilt_joint_sign * joints_rad.get(robot.tilt_joint, 0.0)
     roll = pitch = 0.0
-    if acc_mps2 is not None:
+    if attitude is not None:
+        roll, pitch = attitude
+    elif acc_mps2 is not None:
         roll, pitch = torso_tilt_from_acc(acc_mps2)
     return camera_in_body(robot, pan, tilt, roll, pitch, torso_height)
 
@@ -153,3 +158,13 @@ def body_to_field(points_body: np.ndarray, x: float, y: float, theta: float) -> 
     out[..., 1] = y + s * p[..., 0] + c * p[..., 1]
     out[..., 2] = p[..., 2]
     return out
+
+
+def yaw_of_quaternion(q: tuple[float, float, float, float]) -> float:
+    """Heading (rad, counter-clockwise from +x, in (-pi, pi]) of the body x axis of a (w, x, y, z) rotation.
+
+    The yaw of the rotated x axis projected on the ground, so a tilted body
+    still gets the heading it faces.
+    """
+    w, x, y, z = (float(v) for v in q)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

@@ -4,6 +4,7 @@ Layout (``<team>`` is the team name, ``<unum>`` the player number)::
 
     apollo3d/<team>/agent/<unum>/percept         agent_io    -> localizer, tracker, coordinator
     apollo3d/<team>/agent/<unum>/pose            localizer   -> tracker, coordinator
+    apollo3d/<team>/agent/<unum>/pose_last       coordinator answers queries: the last pose (warm restart)
     apollo3d/<team>/agent/<unum>/world           tracker     -> coordinator
     apollo3d/<team>/agent/<unum>/action          coordinator -> agent_io
     apollo3d/<team>/agent/<unum>/reports         decoded teammate messages -> tracker, coordinator
@@ -74,6 +75,11 @@ def percept(team: str, unum: int) -> str:
 
 def pose(team: str, unum: int) -> str:
     return f"{agent_root(team, unum)}/pose"
+
+
+def pose_last(team: str, unum: int) -> str:
+    """A queryable: the agent's last published pose, for a restarted localizer to start from (issue 8)."""
+    return f"{agent_root(team, unum)}/pose_last"
 
 
 def world(team: str, unum: int) -> str:
@@ -170,6 +176,16 @@ def observer_view(team: str) -> str:
 GAME_ROOT = f"{ROOT}/game"
 CLOCK = f"{GAME_ROOT}/clock"
 TRUTH = f"{GAME_ROOT}/truth"
+
+#: every agent's own truth report (``AgentTruthReport``), where the server sends one
+AGENT_TRUTH_ALL = f"{TRUTH}/agent/**"
+#: trainer commands for the server (``TrainerCommand``), from the deploy or a test
+TRAINER = f"{GAME_ROOT}/trainer"
+
+
+def agent_truth(team: str, unum: int) -> str:
+    """Where agent_io puts the truth its server sent it (rcssservermj): evaluation tools read it, agents never."""
+    return f"{TRUTH}/agent/{check_team_name(team)}/{_unum(unum)}"
 
 
 def channel_said(team: str) -> str:

@@ -383,6 +383,21 @@ class AgentTruth(Message):
 
 
 @dataclass(frozen=True, slots=True)
+class AgentTruthReport(Message):
+    """One agent's true pose in one cycle, as a server that tells its agents sends it (rcssservermj).
+
+    agent_io strips the truth from the percept and publishes it here, on the
+    agent's game-level truth key (:func:`shared.keys.agent_truth`), for the
+    evaluation only; a game-level service merges these into ``GroundTruth``.
+    """
+
+    KIND: ClassVar[str] = "agent_truth_report"
+    cycle: int
+    sim_time_s: float
+    truth: AgentTruth
+
+
+@dataclass(frozen=True, slots=True)
 class GroundTruth(Message):
     """The true world in one cycle, global frame: for evaluation tools only."""
 
@@ -394,6 +409,14 @@ class GroundTruth(Message):
     ball: tuple[float, float, float]
     ball_velocity: tuple[float, float, float]
     agents: list[AgentTruth] = field(default_factory=list)
+
+
+@dataclass(frozen=True, slots=True)
+class TrainerCommand(Message):
+    """A command for the server's monitor/trainer port, as the server spells it (e.g. ``(dropBall)``)."""
+
+    KIND: ClassVar[str] = "trainer_command"
+    command: str
 
 
 @dataclass(frozen=True, slots=True)

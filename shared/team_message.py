@@ -90,6 +90,7 @@ its docstring.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import operator
 from dataclasses import dataclass, replace
@@ -99,6 +100,7 @@ from typing import Sequence
 from shared.field import FieldModel
 
 __all__ = [
+    "team_signature",
     "ALPHABET",
     "BASE",
     "MESSAGE_LENGTH",
@@ -343,6 +345,18 @@ def _check_signature(signature: str) -> str:
             f"('*'..'~' without ';' and '\\\\'), got {signature!r}"
         )
     return signature
+
+
+def team_signature(team: str) -> str:
+    """Two signature characters derived from a team name (stable across runs and machines).
+
+    rcssservermj does not say which team spoke, so the compact codec's CRC,
+    seeded with the signature, is what separates two teams; two teams that
+    run this same code must not share the default signature. The characters
+    are the BLAKE2b digest of the name, taken modulo the alphabet.
+    """
+    digest = hashlib.blake2b(team.encode("utf-8"), digest_size=4).digest()
+    return ALPHABET[digest[0] % len(ALPHABET)] + ALPHABET[digest[1] % len(ALPHABET)]
 
 
 class _Codec:

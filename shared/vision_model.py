@@ -8,9 +8,9 @@ change of server settings is made once. Angles in the camera frame
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-__all__ = ["VisionModel", "SIMSPARK_VISION", "MUJOCO_VISION"]
+__all__ = ["VisionModel", "SIMSPARK_VISION", "MUJOCO_VISION", "MUJOCO_MEASUREMENT_MODEL"]
 
 
 @dataclass(frozen=True)
@@ -63,4 +63,13 @@ MUJOCO_VISION = VisionModel(
     distance_resolution_m=0.01,
     angle_resolution_deg=0.01,
     min_distance_m=0.0,
+)
+
+#: What the localizer and the tracker assume of rcssservermj's vision: the server adds no
+#: noise, but the camera chain we compute from the joints is right to about 1 cm and 0.1 deg
+#: (measured against the server's truth, tests/test_mujoco_server.py) and the torso tilt
+#: estimate (shared/attitude.py) to a few tenths of a degree. A noise-free likelihood would treat those model errors as
+#: impossible and lose the pose; these sds (fitted on tests/fixtures/mujoco) keep it honest.
+MUJOCO_MEASUREMENT_MODEL = replace(
+    MUJOCO_VISION, distance_sd_fraction=0.002, azimuth_sd_deg=0.1, elevation_sd_deg=0.1, calibration_half_range_m=0.01
 )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import os
 import signal
 import socket
@@ -11,6 +12,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from shared.schemas import decode as _decode
 
 REPO = Path(__file__).resolve().parent.parent
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
@@ -71,6 +74,41 @@ def processes_with_env(name: str, value: str) -> list[int]:
         if needle in env.split(b"\0") and ") Z " not in stat:
             out.append(int(entry.name))
     return out
+
+
+class Collector:
+    """Decoded messages of one key expression, appended from Zenoh's threads."""
+
+    def __init__(self, session, key: str, schema=None, liveliness: bool = False):
+        self.items: list = []
+        self.bad = 0
+
+        def on_sample(sample):
+            if liveliness:
+                self.items.append((str(sample.key_expr), str(sample.kind)))
+                return
+            try:
+                msg = _decode(sample.payload.to_bytes(), schema) if schema else sample.payload.to_bytes()
+            except Exception:
+                self.bad += 1
+                return
+            self.items.append((str(sample.key_expr), msg))
+
+        if liveliness:
+            self.sub = session.liveliness().declare_subscriber(key, on_sample, history=True)
+        else:
+            self.sub = session.declare_subscriber(key, on_sample)
+
+    def close(self):
+        self.sub.undeclare()
+
+
+async def wait_until(predicate, timeout_s: float = 60.0, what: str = "condition"):
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        await asyncio.sleep(0.05)
 
 
 @pytest.fixture

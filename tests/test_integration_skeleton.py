@@ -23,46 +23,11 @@ from shared import keys
 from shared.framing import frame
 from shared.geometry import camera_in_body, camera_to_body, body_to_field
 from shared.robots import NAO
-from shared.schemas import GroundTruth, Percept, ServiceStatus, decode
+from shared.schemas import GroundTruth, Percept, ServiceStatus
 
-from conftest import REPO, cli, free_port, processes_with_env, spawn, stop, wait_port
+from conftest import REPO, Collector, cli, free_port, processes_with_env, spawn, stop, wait_port, wait_until
 
 pytestmark = pytest.mark.integration
-
-
-class Collector:
-    """Decoded messages of one key expression, appended from Zenoh's threads."""
-
-    def __init__(self, session, key: str, schema=None, liveliness: bool = False):
-        self.items: list = []
-        self.bad = 0
-
-        def on_sample(sample):
-            if liveliness:
-                self.items.append((str(sample.key_expr), str(sample.kind)))
-                return
-            try:
-                msg = decode(sample.payload.to_bytes(), schema) if schema else sample.payload.to_bytes()
-            except Exception:
-                self.bad += 1
-                return
-            self.items.append((str(sample.key_expr), msg))
-
-        if liveliness:
-            self.sub = session.liveliness().declare_subscriber(key, on_sample, history=True)
-        else:
-            self.sub = session.declare_subscriber(key, on_sample)
-
-    def close(self):
-        self.sub.undeclare()
-
-
-async def wait_until(predicate, timeout_s: float = 60.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        await asyncio.sleep(0.05)
 
 
 def _start_server(tmp_path, router, agents: int, mode: str = "fast", seed: int = 7, **extra):

@@ -225,7 +225,8 @@ def test_replay_errors_name_the_line(tmp_path):
     path.write_text(json.dumps({**good, "beam": "here"}) + "\n")
     with pytest.raises(ReplayError, match=r"'beam' must be"):
         list(replay_localization(str(path)))
-    with pytest.raises(ReplayError, match="not supported"):
+    path.write_text(json.dumps(good) + "\n")
+    with pytest.raises(ReplayError, match="bad perception"):  # a SimSpark recording is no rcssservermj one
         list(replay_localization(str(path), server="mujoco"))
 
 

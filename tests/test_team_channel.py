@@ -149,3 +149,35 @@ def test_message_of_another_codec_is_not_misread():
     foreign = TeamCodec(SIMSPARK_FIELD, signature="ZZ").encode(TeamMessage(sender=2))
     assert me.on_hear(hear(me, 2, foreign)) is None
     assert me.rejections["wrong_signature"] == 1
+
+
+def test_the_compact_codec_travels_as_base64_and_the_crc_tells_the_teams_apart():
+    """rcssservermj: 10 bytes as base64 text, no team name on what is heard; the signature seeds the CRC."""
+    import base64
+
+    from shared.field import field_by_name
+    from shared.team_message import team_signature
+
+    fld = field_by_name("rcssservermj_7v7")
+    schedule = TurnSchedule(7)
+
+    def mj_agent(team: str, unum: int) -> TeamChannelAgent:
+        return TeamChannelAgent(fld, AgentId(team, unum, "left"), schedule, signature=team_signature(team),
+                                codec="compact")
+
+    speaker, listener, rival = mj_agent(TEAM, 2), mj_agent(TEAM, 3), mj_agent("Rivals", 2)
+    cycle = 2  # player 2's slot
+    text = speaker.compose(cycle, (1.0, -2.0, 0.0, 0.9), (3.0, 4.0), True, False, [Role.UNKNOWN] * 7, 5, 0.8)
+    assert len(base64.b64decode(text, validate=True)) == 10
+    heard = Hear(listener.agent, cycle + 1, "", (cycle + 1) * 0.02, False, 12.5, text)
+    report = listener.on_hear(heard)
+    assert report is not None and report.sender == 2 and report.vote_hero == 5
+    assert report.position == pytest.approx((1.0, -2.0), abs=0.02) and report.ball == pytest.approx((3.0, 4.0), abs=0.02)
+    assert speaker.decode_sent(text).sender == 2
+    # the same bytes from the other team (same code, other name): refused by the CRC
+    rival_text = rival.compose(cycle, (1.0, -2.0, 0.0, 0.9), None, False, False, [Role.UNKNOWN] * 7, None, 0.0)
+    assert listener.on_hear(Hear(listener.agent, cycle + 1, "", 0.06, False, 0.0, rival_text)) is None
+    assert listener.on_hear(Hear(listener.agent, cycle + 1, "", 0.06, False, 0.0, "###")) is None
+    assert listener.rejections["not_base64"] == 1 and sum(listener.rejections.values()) == 2
+    with pytest.raises(ValueError, match="codec"):
+        TeamChannelAgent(fld, AgentId(TEAM, 1, "left"), codec="morse")

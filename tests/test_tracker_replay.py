@@ -107,5 +107,5 @@ def test_bad_input_names_the_line(tmp_path, capsys):
         list(replay_tracking(backwards))
     assert main([str(bad), "--json"]) == 2
     assert "bad.jsonl:2" in capsys.readouterr().err
-    with pytest.raises(ReplayError, match="not supported"):
+    with pytest.raises(ReplayError, match="bad perception"):  # a SimSpark recording is no rcssservermj one
         list(replay_tracking(str(bad), server="mujoco"))

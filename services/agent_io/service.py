@@ -1,4 +1,4 @@
-"""agent_io: one agent's link to a soccer server.
+"""agent_io: one agent's link to a soccer server (SimSpark or rcssservermj).
 
 Data path: server bytes -> :func:`parse_perception` -> ``Percept`` on the
 agent's ``percept`` key; the agent's ``action`` key -> effector S-expressions
@@ -17,6 +17,32 @@ channel emulator. The say is checked against the server's rules first: a say
 the server would drop or mangle is refused with a ``SayRejected`` on the
 agent's ``channel/rejected`` key (a ``"`` would even swallow the ``(syn)``).
 
+Backends, by the server URL's scheme:
+
+* ``simspark://`` — rcssserver3d and the embedded server: ``scene``/``init``,
+  perceptions by :func:`~services.agent_io.simspark_percept.parse_perception`,
+  effectors by :mod:`~services.agent_io.simspark_effectors` in the
+  ``extended`` dialect (the embedded server: walk, kick, get-up, head
+  angles) or the ``standard`` one (a real rcssserver3d: beam, and the neck
+  driven by hinge velocities toward the commanded head angles); with
+  ``effectors = "auto"`` the first perception tells which.
+* ``mujoco://`` — rcssservermj: ``(init T1 team unum)``, perceptions by
+  :func:`~services.agent_io.mujoco_percept.parse_mujoco_perception`, and
+  every cycle the robot's full standing posture with the head at the
+  commanded angles (the server resets gains when anyone joins), plus the
+  beam and the say; every outgoing message is vetted against the robot
+  model (one unknown actuator name stops that server for everyone).
+  The say travels as ``(SPK say 100 <base64>)`` of the compact codec's
+  bytes (the coordinator's ``Say.message`` is that base64 text).
+
+Walk, kick and get-up have no effector on a real server yet: they are
+counted (``unavailable_walk`` ...) and logged, never silently dropped.
+
+Ground truth the server sends (rcssservermj's ``pos``/``quat``, SimSpark's
+``mypos``/``myorien``/``ballpos`` when switched on) never reaches the
+percept: it goes to the agent's game-level truth key
+(:func:`shared.keys.agent_truth`) for the evaluation only.
+
 Bad input never stops it: an oversized length prefix or a stream ending
 mid-frame closes the connection cleanly (counted in ``bad_frames``) and it
 reconnects with backoff; an unparsable perception is counted in
@@ -26,21 +52,39 @@ reconnects with backoff; an unparsable perception is counted in
 from __future__ import annotations
 
 import asyncio
+import base64
+import binascii
 import contextlib
 import math
+import logging
 import time
 from dataclasses import dataclass
-from urllib.parse import urlparse
 
 from shared import keys
 from shared.framing import FrameError, read_frame, write_frame
-from shared.robots import NAO
-from shared.schemas import Action, AgentId, GameClock, Hear, Percept, Say, SayRejected
+from shared.geometry import yaw_of_quaternion
+from shared.platform import parse_server_url
+from shared.robots import NAO, T1
+from shared.schemas import Action, AgentId, AgentTruth, AgentTruthReport, GameClock, Hear, Percept, Say, SayRejected
 from shared.service import Service
-from shared.sexpr import effector
 
-from services.agent_io.simspark_percept import PerceptionError, parse_perception
+from services.agent_io import mujoco_effectors
+from services.agent_io.mujoco_percept import parse_mujoco_perception
+from services.agent_io.simspark_effectors import (
+    DIALECTS,
+    HeadController,
+    dialect_of,
+    extended_effectors,
+    standard_effectors,
+    unavailable_parts,
+)
+from services.agent_io.simspark_percept import ParsedPerception, PerceptionError, parse_perception
 from services.channel_emulator.rules import check_say
+
+log = logging.getLogger("agent_io")
+
+#: play modes in which a server accepts a beam
+BEAM_MODES = ("BeforeKickOff", "Goal_Left", "Goal_Right")
 
 
 @dataclass
@@ -65,6 +109,11 @@ class AgentIOSettings:
     #: publish the game clock from this agent's perceptions (a server that is not ours
     #: publishes none; the deploy asks one agent of the game to do it)
     publish_clock: bool = False
+    #: SimSpark effector dialect: "extended" (the embedded server), "standard" (rcssserver3d),
+    #: "auto" (the first perception tells: only the embedded server sends walk odometry)
+    effectors: str = "auto"
+    #: rcssservermj: the say's loudness (0-100 %); louder carries further over the others
+    say_volume_percent: float = 100.0
 
     def __post_init__(self) -> None:
         keys.check_team_name(self.team)
@@ -73,41 +122,15 @@ class AgentIOSettings:
         if not -1 <= self.robot_type <= 4:
             raise ValueError(f"robot_type must be -1 (spread) or 0..4, not {self.robot_type}")
         parse_server_url(self.server)
-
-
-def parse_server_url(url: str) -> tuple[str, str, int]:
-    """``simspark://host:port`` -> ("simspark", host, port); ValueError for anything else."""
-    parsed = urlparse(url)
-    if parsed.scheme not in ("simspark", "mujoco"):
-        raise ValueError(f"server URL {url!r} must start with simspark:// or mujoco://")
-    if not parsed.hostname or not parsed.port:
-        raise ValueError(f"server URL {url!r} must name a host and a port")
-    return parsed.scheme, parsed.hostname, parsed.port
+        if self.effectors not in DIALECTS:
+            raise ValueError(f"effectors must be one of {', '.join(DIALECTS)}, not {self.effectors!r}")
+        if not 0.0 < self.say_volume_percent <= 100.0:
+            raise ValueError(f"say_volume_percent must be in (0, 100], not {self.say_volume_percent}")
 
 
 def default_robot_type(unum: int) -> int:
     """Spread a team over SimSpark's five robot types (at most 3 of one type for 11 players)."""
     return (unum - 1) % 5
-
-
-def action_effectors(action: Action) -> list[str]:
-    """The SimSpark effector expressions (embedded-server extension included) for an action."""
-    out = []
-    if action.beam is not None:
-        x, y, theta = action.beam
-        out.append(effector("beam", x, y, math.degrees(theta)))
-    if action.get_up:
-        out.append("(getup)")
-    if action.walk is not None:
-        vx, vy, omega = action.walk
-        out.append(effector("walk", vx, vy, math.degrees(omega)))
-    if action.kick is not None:
-        speed, direction = action.kick
-        out.append(effector("kick", speed, math.degrees(direction)))
-    if action.head is not None:
-        pan, tilt = action.head
-        out.append(effector("head", math.degrees(pan), math.degrees(tilt)))
-    return out
 
 
 class AgentIOService(Service):
@@ -116,26 +139,33 @@ class AgentIOService(Service):
     def __init__(self, settings: AgentIOSettings) -> None:
         super().__init__(settings.team, settings.unum)
         self.settings = settings
+        self.scheme, self.host, self.port = parse_server_url(settings.server)
+        self.robot = T1 if self.scheme == "mujoco" else NAO
         self.agent = AgentId(settings.team, settings.unum, "left")
         self._actions: dict[int, Action] = {}
         self._action_arrived = asyncio.Event()
         self._answered_cycle = -1
         self._says: dict[int, str] = {}
+        self._dialect = settings.effectors
+        self._head_controller = HeadController(NAO)
+        #: the last commanded head angles (pan, tilt rad): held until the next command
+        self._head_target = (0.0, 0.0)
 
     async def main(self) -> None:
         s = self.settings
         self.percept_pub = self.publisher(keys.percept(s.team, s.unum))
+        self.truth_pub = self.publisher(keys.agent_truth(s.team, s.unum))
         self.subscribe(keys.action(s.team, s.unum), Action, self._on_action)
         self.clock_pub = self.publisher(keys.CLOCK) if s.publish_clock else None
         if s.server_channel:
             self.hear_pub = self.publisher(keys.hear(s.team, s.unum))
             self.rejected_pub = self.publisher(keys.rejected(s.team, s.unum))
             self.subscribe(keys.say(s.team, s.unum), Say, self._on_say)
+        session = self._mujoco_session if self.scheme == "mujoco" else self._simspark_session
         backoff = s.reconnect_initial_s
-        _, host, port = parse_server_url(s.server)
         while True:
             try:
-                reader, writer = await asyncio.open_connection(host, port)
+                reader, writer = await asyncio.open_connection(self.host, self.port)
             except OSError as exc:
                 self.count("connect_failures")
                 self.errors.warning("connect", "cannot reach the server", server=s.server, error=str(exc))
@@ -145,7 +175,7 @@ class AgentIOService(Service):
             backoff = s.reconnect_initial_s
             self.count("connections")
             try:
-                await self._session(reader, writer)
+                await session(reader, writer)
             except (ConnectionError, OSError) as exc:
                 self.errors.warning("connection", "server connection lost", error=str(exc))
             finally:
@@ -155,7 +185,8 @@ class AgentIOService(Service):
             self.gauges["connected"] = 0.0
             await asyncio.sleep(backoff)
 
-    async def _session(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+    # --- the two backends ------------------------------------------------------------------
+    async def _simspark_session(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         s = self.settings
         robot_type = default_robot_type(s.unum) if s.robot_type < 0 else s.robot_type
         write_frame(writer, f"(scene rsg/agent/nao/nao_hetero.rsg {robot_type})".encode())
@@ -172,53 +203,162 @@ class AgentIOService(Service):
         await writer.drain()
         self.gauges["connected"] = 1.0
         while True:
-            try:
-                data = await read_frame(reader, s.max_frame_bytes)
-            except FrameError as exc:
-                self.count("bad_frames")
-                self.errors.warning("bad_frame", "closing the server connection", error=str(exc))
+            percept = await self._next_percept(reader, parse_perception)
+            if percept is False:
                 return
-            if data is None:
-                return
-            percept = self._parse(data)
             if percept is None:
                 if s.sync:
                     write_frame(writer, b"(syn)")
                     await writer.drain()
                 continue
-            self.percept_pub.put(percept)
-            self.count("percepts_published")
-            if s.server_channel and percept.heard:
-                self._publish_heard(percept)
-            if self.clock_pub is not None:
-                self.clock_pub.put(
-                    GameClock(
-                        cycle=percept.cycle,
-                        sim_time_s=percept.server_time_s,
-                        game_time_s=percept.game_time_s,
-                        play_mode=percept.play_mode,
-                        score_left=percept.score_left,
-                        score_right=percept.score_right,
-                    )
-                )
-            await self._answer(writer, percept.cycle)
+            if self._dialect == "auto":
+                self._dialect = dialect_of(percept)
+                log.info("SimSpark effector dialect chosen", extra={"fields": {"dialect": self._dialect}})
+            action = await self._action_for(percept.cycle)
+            if self._dialect == "extended":
+                parts = extended_effectors(action) if action is not None else []
+            else:
+                if action is not None and action.head is not None:
+                    self._head_target = action.head
+                parts, unavailable = standard_effectors(action, percept, self._head_controller, self._head_target)
+                self._report_unavailable(unavailable)
+            say = self._say_for(percept.cycle)
+            if say is not None:
+                parts.append(f"(say {say})")
+                self.count("says_sent")
+            if s.sync:
+                parts.append("(syn)")
+            if parts:
+                write_frame(writer, "".join(parts).encode("ascii"))
+                await writer.drain()
 
-    def _parse(self, data: bytes) -> Percept | None:
+    async def _mujoco_session(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        s = self.settings
+        write_frame(writer, mujoco_effectors.init_message(T1, s.team, s.unum).encode("ascii"))
+        await writer.drain()
+        self.gauges["connected"] = 1.0
+        while True:
+            percept = await self._next_percept(reader, parse_mujoco_perception)
+            if percept is False:
+                return
+            action = await self._action_for(percept.cycle) if percept is not None else None
+            if action is not None and action.head is not None:
+                self._head_target = action.head
+            # The server resets every gain when anyone joins: the whole posture, every cycle,
+            # and in sync mode exactly one message per perception, even an unparsable one.
+            parts = [mujoco_effectors.standing_command(T1, *self._head_target)]
+            if action is not None:
+                self._report_unavailable(unavailable_parts(action))
+                if action.beam is not None and percept is not None:
+                    if percept.play_mode in BEAM_MODES:
+                        try:
+                            parts.append(mujoco_effectors.beam(*action.beam, side=percept.agent.side))
+                            self.count("beams_sent")
+                        except mujoco_effectors.EffectorError as exc:
+                            self.count("beams_refused")
+                            self.errors.warning("beam", "beam refused", error=str(exc))
+                    else:
+                        self.count("beams_outside_beam_modes")
+            say = self._say_for(percept.cycle) if percept is not None else None
+            if say is not None:
+                try:
+                    parts.append(
+                        mujoco_effectors.say(base64.b64decode(say, validate=True), s.say_volume_percent, T1)
+                    )
+                    self.count("says_sent")
+                except (binascii.Error, ValueError) as exc:
+                    # checked when it arrived; a second line of defence, as a bad say would cost the cycle
+                    self.count("says_unsendable")
+                    self.errors.warning("say", "say not sendable", error=str(exc))
+            try:
+                message = mujoco_effectors.agent_message(parts, T1)
+            except mujoco_effectors.EffectorError as exc:
+                self.count("unsendable_messages")
+                self.errors.warning("effector", "message refused before sending; posture only", error=str(exc))
+                message = mujoco_effectors.agent_message(parts[:1], T1)
+            write_frame(writer, message)
+            await writer.drain()
+
+    # --- common to both backends --------------------------------------------------------------
+    async def _next_percept(self, reader: asyncio.StreamReader, parser) -> Percept | None | bool:
+        """The next perception, published: a Percept; None when it did not parse; False at the end."""
+        s = self.settings
         try:
-            parsed = parse_perception(data, self.agent, NAO)
+            data = await read_frame(reader, s.max_frame_bytes)
+        except FrameError as exc:
+            self.count("bad_frames")
+            self.errors.warning("bad_frame", "closing the server connection", error=str(exc))
+            return False
+        if data is None:
+            return False
+        parsed = self._parse(data, parser)
+        if parsed is None:
+            return None
+        percept = parsed.percept
+        self.percept_pub.put(percept)
+        self.count("percepts_published")
+        if parsed.truth:
+            self._publish_truth(percept, parsed.truth)
+        if s.server_channel and percept.heard:
+            self._publish_heard(percept)
+        if self.clock_pub is not None:
+            self.clock_pub.put(
+                GameClock(
+                    cycle=percept.cycle,
+                    sim_time_s=percept.server_time_s,
+                    game_time_s=percept.game_time_s,
+                    play_mode=percept.play_mode,
+                    score_left=percept.score_left,
+                    score_right=percept.score_right,
+                )
+            )
+        return percept
+
+    def _parse(self, data: bytes, parser) -> ParsedPerception | None:
+        try:
+            parsed = parser(data, self.agent, self.robot)
+            if parsed.side is not None and parsed.side != self.agent.side:
+                self.agent = AgentId(self.settings.team, self.settings.unum, parsed.side)
+                parsed = parser(data, self.agent, self.robot)
         except PerceptionError as exc:
             self.count("parse_errors")
             self.errors.warning("parse", "unparsable perception", error=str(exc), bytes=len(data))
             return None
-        if parsed.side is not None and parsed.side != self.agent.side:
-            self.agent = AgentId(self.settings.team, self.settings.unum, parsed.side)
-            parsed = parse_perception(data, self.agent, NAO)
-        if parsed.truth:
-            # Ground truth never reaches the agent's own services.
-            self.count("truth_stripped")
-        return parsed.percept
+        return parsed
 
-    async def _answer(self, writer: asyncio.StreamWriter, cycle: int) -> None:
+    def _publish_truth(self, percept: Percept, truth: dict) -> None:
+        """Route the server's ground truth to the game-level truth key; the percept never carries it."""
+        self.count("truth_stripped")
+        if "torso_xyz" in truth and "torso_quat" in truth:  # rcssservermj: global frame, torso
+            x, y, _z = truth["torso_xyz"]
+            theta = yaw_of_quaternion(truth["torso_quat"])
+        elif "self_xyz" in truth and "self_yaw_rad" in truth:  # rcssserver3d: the head, team frame
+            x, y, _z = truth["self_xyz"]
+            # the head's heading: the body's is that minus the neck's pan
+            theta = truth["self_yaw_rad"] - percept.joints_rad.get(self.robot.pan_joint, 0.0)
+            if percept.agent.side == "right":  # to the global (left team's) frame
+                x, y, theta = -x, -y, theta + math.pi
+        else:
+            return
+        r = self.robot
+        report = AgentTruthReport(
+            cycle=percept.cycle,
+            sim_time_s=percept.server_time_s,
+            truth=AgentTruth(
+                team=percept.agent.team,
+                side=percept.agent.side,
+                unum=percept.agent.unum,
+                x=float(x),
+                y=float(y),
+                theta=math.remainder(float(theta), math.tau),
+                head_pan=percept.joints_rad.get(r.pan_joint, 0.0),
+                head_tilt=percept.joints_rad.get(r.tilt_joint, 0.0) * r.tilt_joint_sign,
+            ),
+        )
+        self.truth_pub.put(report)
+
+    async def _action_for(self, cycle: int) -> Action | None:
+        """The coordinator's action for ``cycle``, waiting up to ``decision_timeout_s`` for it."""
         s = self.settings
         action = self._actions.pop(cycle, None)
         if action is None:
@@ -237,33 +377,47 @@ class AgentIOService(Service):
         for old in [c for c in self._actions if c < cycle]:
             del self._actions[old]
             self.count("late_actions")
-        parts = action_effectors(action) if action is not None else []
+        return action
+
+    def _say_for(self, cycle: int) -> str | None:
         say = self._says.pop(cycle, None)
         for old in [c for c in self._says if c < cycle]:
             del self._says[old]
             self.count("late_says")
-        if say is not None:
-            parts.append(f"(say {say})")
-            self.count("says_sent")
-        if s.sync:
-            parts.append("(syn)")
-        if parts:
-            write_frame(writer, "".join(parts).encode("ascii"))
-            await writer.drain()
+        return say
+
+    def _report_unavailable(self, parts: list[str]) -> None:
+        for part in parts:
+            self.count(f"unavailable_{part}")
+            self.errors.warning(
+                f"unavailable_{part}", f"{part} has no effector on this server (no motion engine yet)"
+            )
 
     def _on_say(self, say: Say) -> None:
-        verdict = check_say(say.message)
-        if verdict.reason is not None:
-            # The real server would drop or cut it: refuse it here, with the reason, as the emulator does.
-            reason = str(verdict.reason)
+        reason = self._say_problem(say.message)
+        if reason is None and say.cycle <= self._answered_cycle:
+            reason = "late"
+            self.count("late_says")
+        elif reason is not None:
             self.count(f"says_rejected_{reason}")
+        if reason is not None:
+            # The real server would drop or cut it: refuse it here, with the reason, as the emulator does.
             self.rejected_pub.put(SayRejected(self.agent, say.cycle, say.message, reason))
             return
-        if say.cycle <= self._answered_cycle:
-            self.count("late_says")
-            self.rejected_pub.put(SayRejected(self.agent, say.cycle, say.message, "late"))
-            return
         self._says[say.cycle] = say.message
+
+    def _say_problem(self, message: str) -> str | None:
+        """Why the server would not carry ``message`` as sent, or None."""
+        if self.scheme != "mujoco":
+            verdict = check_say(message)
+            return None if verdict.reason is None else str(verdict.reason)
+        try:
+            payload = base64.b64decode(message, validate=True)
+        except (binascii.Error, ValueError):
+            return "not_base64"
+        if not 1 <= len(payload) <= mujoco_effectors.MAX_SAY_BYTES:
+            return "too_long" if payload else "empty"
+        return None
 
     def _publish_heard(self, percept: Percept) -> None:
         for h in percept.heard:

@@ -12,10 +12,18 @@ has), decides, and publishes the action for cycle k on the agent's ``action``
 key. Waiting for the estimates of the same cycle makes the decision depend on
 the data, not on message timing, so a seeded fast game replays the
 real-time one.
+
+When the localizer or the tracker is down (killed, restarting) it keeps
+acting: a stream that has been silent for ``stale_after_cycles`` is not
+waited for, and the last pose is used marked stale (its confidence lowered
+with its age, counted in ``stale_estimate_cycles``). It also answers queries
+on the agent's ``pose_last`` key with the last pose it received, so a
+restarted localizer starts from there.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from shared import keys
@@ -23,7 +31,9 @@ from shared.cycle_sync import ByCycle
 from shared.field import field_by_name
 from shared.schemas import Hear, Percept, Pose, Say, WorldModel
 from shared.service import Service
-from shared.team_message import Role
+from shared.platform import platform_by_name
+from shared.team_message import Role, team_signature
+from shared.turn_taking import TurnSchedule
 
 from services.coordinator.skeleton_behaviour import BEAM_MODES, BehaviourParams, decide, is_fallen
 from services.coordinator.tactics import Profile, Tactician
@@ -37,8 +47,16 @@ PROFILES = ("voting", "nearest", "no-comm", "skeleton")
 class CoordinatorSettings:
     team: str = "Apollo3D"
     unum: int = 1
-    field: str = "simspark"
+    #: the simulator (:mod:`shared.platform`): its field and its team-channel codec
+    platform: str = "simspark"
+    #: the field model; empty: the platform's
+    field: str = ""
     estimate_timeout_s: float = 0.5
+    #: an estimate stream whose newest message is this many cycles behind the percept is taken
+    #: as silent (its service died or is restarting): decide at once on the last estimate
+    stale_after_cycles: int = 5
+    #: a stale pose's confidence falls linearly to 0 over this much game time (s)
+    stale_confidence_horizon_s: float = 2.0
     #: "voting" (the paper: weighted Hero vote over the team channel), "nearest" (each agent
     #: is Hero when it believes itself nearest), "no-comm" (no messages at all) or "skeleton"
     profile: str = "voting"
@@ -56,7 +74,8 @@ class CoordinatorService(Service):
     def __init__(self, settings: CoordinatorSettings) -> None:
         super().__init__(settings.team, settings.unum)
         self.settings = settings
-        self.field = field_by_name(settings.field)
+        self.platform = platform_by_name(settings.platform)
+        self.field = field_by_name(settings.field or self.platform.field)
         self.params = BehaviourParams()
         self._poses: ByCycle[Pose] = ByCycle()
         self._worlds: ByCycle[WorldModel] = ByCycle()
@@ -68,7 +87,17 @@ class CoordinatorService(Service):
 
     def _channel_for(self, percept: Percept) -> TeamChannelAgent:
         if self._channel is None or self._channel.agent != percept.agent:
-            self._channel = TeamChannelAgent(self.field.in_team_frame(percept.agent.side), percept.agent)
+            compact = self.platform.codec == "compact"
+            # One slot per player of the team: a team of 3 speaks every 6 cycles, not every 22.
+            team_size = self.settings.players or self.field.players_per_team
+            self._channel = TeamChannelAgent(
+                self.field.in_team_frame(percept.agent.side),
+                percept.agent,
+                schedule=TurnSchedule(team_size),
+                codec=self.platform.codec,
+                # rcssservermj names no speaker's team: the signature (CRC seed) must tell teams apart
+                **({"signature": team_signature(percept.agent.team)} if compact else {}),
+            )
         return self._channel
 
     def _on_hear(self, hear: Hear) -> None:
@@ -80,6 +109,35 @@ class CoordinatorService(Service):
             return
         self.count("reports_published")
         self.reports_pub.put(report)
+
+    def _wait_s(self, stream: ByCycle, cycle: int) -> float:
+        """How long to wait for ``stream``'s message of ``cycle``: not at all while the stream is silent.
+
+        A stream whose newest message is ``stale_after_cycles`` or more behind
+        (its localizer or tracker died and is restarting) would cost the full
+        timeout every cycle, and the agent would miss its server deadline;
+        the agent acts on the last estimate instead, marked stale.
+        """
+        latest = stream.latest
+        if latest is not None and cycle - latest.cycle >= self.settings.stale_after_cycles:
+            return 0.0
+        return self.settings.estimate_timeout_s
+
+    def _marked_stale(self, pose: Pose | None, cycle: int) -> Pose | None:
+        """``pose`` as the estimate of ``cycle``: an older one has its confidence lowered with its age.
+
+        ``confidence * max(0, 1 - age / stale_confidence_horizon_s)`` (age in
+        game seconds): the Hero vote weighs the agent's claim by it and the team
+        message stops vouching for its position, so an agent that does not know
+        where it is no longer leads the team, but it keeps walking and kicking.
+        Counted in ``stale_estimate_cycles``.
+        """
+        if pose is None or pose.cycle >= cycle:
+            return pose
+        self.count("stale_estimate_cycles")
+        age_s = (cycle - pose.cycle) * 0.02
+        keep = max(0.0, 1.0 - age_s / self.settings.stale_confidence_horizon_s)
+        return dataclasses.replace(pose, confidence=pose.confidence * keep)
 
     def _tactician_for(self, percept: Percept) -> Tactician:
         if self._tactician is None or self._tactician.agent != percept.agent:
@@ -95,7 +153,9 @@ class CoordinatorService(Service):
             return
         ball = world.ball if world is not None else None
         if self._last_proposal is not None:
+            # A team smaller than the codec's layout leaves the other players' entries UNKNOWN.
             roles = list(self._last_proposal)
+            roles += [Role.UNKNOWN] * (channel.schedule.players - len(roles))
         else:
             roles = [Role.GOALIE if u == 1 else Role.UNKNOWN for u in range(1, channel.schedule.players + 1)]
         vote = self._last_vote
@@ -119,7 +179,7 @@ class CoordinatorService(Service):
             self.count("says")
             if self._tactician is not None:
                 # Our own message counts for us from when the teammates hear it, as they hear it.
-                self._tactician.remember_sent(channel.codec.decode(text), percept.cycle)
+                self._tactician.remember_sent(channel.decode_sent(text), percept.cycle)
 
     async def main(self) -> None:
         s = self.settings
@@ -129,6 +189,8 @@ class CoordinatorService(Service):
         self.subscribe(keys.hear(s.team, s.unum), Hear, self._on_hear)
         self.subscribe(keys.pose(s.team, s.unum), Pose, self._poses.put)
         self.subscribe(keys.world(s.team, s.unum), WorldModel, self._worlds.put)
+        # A restarted localizer asks for the agent's last pose to start from (warm restart).
+        self.answer(keys.pose_last(s.team, s.unum), lambda: self._poses.latest)
         percepts = self.subscribe(keys.percept(s.team, s.unum), Percept, maxsize=64)
         while True:
             percept = await percepts.get()
@@ -136,10 +198,11 @@ class CoordinatorService(Service):
             while len(percepts):
                 percept = percepts.get_nowait()
                 self.count("percepts_skipped")
-            pose, fresh_pose = await self._poses.wait_for(percept.cycle, s.estimate_timeout_s)
-            world, fresh_world = await self._worlds.wait_for(percept.cycle, s.estimate_timeout_s)
+            pose, fresh_pose = await self._poses.wait_for(percept.cycle, self._wait_s(self._poses, percept.cycle))
+            world, fresh_world = await self._worlds.wait_for(percept.cycle, self._wait_s(self._worlds, percept.cycle))
             if not (fresh_pose and fresh_world):
                 self.count("stale_estimates")
+            pose = self._marked_stale(pose, percept.cycle)
             field = self.field.in_team_frame(percept.agent.side)
             settled = (
                 self._last_beam_cycle is not None

@@ -13,6 +13,14 @@ Hearing: our team's messages are decoded with the :class:`TeamCodec`; the
 self echo, the opponents' messages and anything that does not decode are
 counted in :attr:`TeamChannelAgent.rejections` (by reason) and dropped.
 
+Two codecs, one interface (``codec``): ``"text"``, SimSpark's 20 printable
+characters (:class:`~shared.team_message.TeamCodec`), and ``"compact"``,
+rcssservermj's 10 bytes (:class:`~shared.team_message.CompactCodec`), which
+travel as base64 text in ``Say``/``Hear`` (agent_io puts that text on the
+wire as is). rcssservermj does not tell a listener which team spoke
+(``Hear.team`` is empty): the compact codec's CRC, seeded with the team's
+signature, is what tells our messages from the opponents'.
+
 Age. A message carries the sender's slot counter S (mod 32), the slot of
 the cycle whose perception it describes. Heard in cycle h, whose slot is
 N = slot(h), its content is from cycle ``offset + (N - ((N - S) mod 32)) *
@@ -25,16 +33,21 @@ cycles). Positions are in the team frame (the sender's and ours).
 
 from __future__ import annotations
 
+import base64
+import binascii
 import collections
 import math
 from typing import Sequence
 
 from shared.field import FieldModel
 from shared.schemas import AgentId, Hear, TeamReport
-from shared.team_message import Rejection, Role, TeamCodec, TeamMessage, counter_age
+from shared.team_message import CompactCodec, Rejection, Role, TeamCodec, TeamMessage, counter_age
 from shared.turn_taking import TurnSchedule
 
-__all__ = ["TeamChannelAgent"]
+__all__ = ["TeamChannelAgent", "CODECS"]
+
+#: the message formats of the team channel (module docstring)
+CODECS = ("text", "compact")
 
 
 class TeamChannelAgent:
@@ -45,7 +58,8 @@ class TeamChannelAgent:
     slot); the codec is built for ``schedule.players``. ``signature``: the
     team's two signature characters. ``confident_above``: the localizer
     confidence from which our own position is flagged "confident".
-    ``cycle_s``: the server cycle (0.02 s on SimSpark).
+    ``cycle_s``: the server cycle (0.02 s on both servers). ``codec``:
+    ``"text"`` (20 characters) or ``"compact"`` (10 bytes as base64 text).
     """
 
     def __init__(
@@ -56,7 +70,10 @@ class TeamChannelAgent:
         signature: str = "A3",
         confident_above: float = 0.5,
         cycle_s: float = 0.02,
+        codec: str = "text",
     ) -> None:
+        if codec not in CODECS:
+            raise ValueError(f"codec must be one of {', '.join(CODECS)}, not {codec!r}")
         self.schedule = schedule or TurnSchedule()
         if not isinstance(agent, AgentId):
             raise TypeError(f"agent must be an AgentId, got {type(agent).__name__}")
@@ -64,7 +81,12 @@ class TeamChannelAgent:
         if not (math.isfinite(cycle_s) and cycle_s > 0):
             raise ValueError(f"cycle_s must be a positive number of seconds, got {cycle_s!r}")
         self.agent = agent
-        self.codec = TeamCodec(field, signature, players=self.schedule.players)
+        self.codec_name = codec
+        self.codec: TeamCodec | CompactCodec = (
+            TeamCodec(field, signature, players=self.schedule.players)
+            if codec == "text"
+            else CompactCodec(field, signature, players=self.schedule.players)
+        )
         self.confident_above = float(confident_above)
         self.cycle_s = cycle_s
         #: heard messages that were not a teammate's report, by reason
@@ -86,7 +108,10 @@ class TeamChannelAgent:
         vote_hero: int | None,
         vote_weight: float,
     ) -> str | None:
-        """Our 20-character message for ``cycle`` when the slot starting there is ours, else None.
+        """Our message for ``cycle`` when the slot starting there is ours, else None.
+
+        The text is the 20 characters of the text codec, or the base64 of the
+        compact codec's 10 bytes.
 
         ``pose``: our (x m, y m, theta rad, confidence 0..1) in the team
         frame, None when lost; ``ball``: (x, y) m in the team frame or None;
@@ -133,7 +158,16 @@ class TeamChannelAgent:
             vote_weight=vote_weight,
             slot_counter=self.schedule.slot_counter(cycle),
         )
-        return self.codec.encode(message)
+        encoded = self.codec.encode(message)
+        if isinstance(encoded, bytes):
+            return base64.b64encode(encoded).decode("ascii")
+        return encoded
+
+    def decode_sent(self, text: str) -> TeamMessage | Rejection:
+        """A message of ours as the teammates will decode it (quantized), from the text :meth:`compose` gave."""
+        if isinstance(self.codec, CompactCodec):
+            return self.codec.decode(base64.b64decode(text, validate=True))
+        return self.codec.decode(text)
 
     # --- hearing -------------------------------------------------------------------------
     def on_hear(self, hear: Hear) -> TeamReport | None:
@@ -143,9 +177,18 @@ class TeamChannelAgent:
             return self._drop("not_for_me")
         if hear.is_self:
             return self._drop("self")
-        if hear.team != me.team:
+        if isinstance(self.codec, CompactCodec):
+            # The server names no team (empty): the CRC tells ours from theirs.
+            if hear.team not in ("", me.team):
+                return self._drop("opponent")
+            try:
+                decoded = self.codec.decode(base64.b64decode(hear.message, validate=True))
+            except (binascii.Error, ValueError):
+                return self._drop("not_base64")
+        elif hear.team != me.team:
             return self._drop("opponent")
-        decoded = self.codec.decode(hear.message)
+        else:
+            decoded = self.codec.decode(hear.message)
         if isinstance(decoded, Rejection):
             return self._drop(str(decoded.reason))
         if decoded.sender == me.unum:

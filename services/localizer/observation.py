@@ -59,7 +59,7 @@ from typing import Sequence
 
 import numpy as np
 
-from shared.vision_model import SIMSPARK_VISION
+from shared.vision_model import SIMSPARK_VISION, VisionModel
 from shared.field import FieldModel
 from shared.geometry import polar_to_xyz
 from shared.schemas import Vision
@@ -110,6 +110,18 @@ class VisionNoiseModel:
     calibration_half_range: float = SIMSPARK_VISION.calibration_half_range_m
     distance_step: float = SIMSPARK_VISION.distance_resolution_m
     angle_step: float = math.radians(SIMSPARK_VISION.angle_resolution_deg)
+
+    @classmethod
+    def of(cls, vision: VisionModel) -> "VisionNoiseModel":
+        """The noise model of a server's vision perceptor (:mod:`shared.vision_model`)."""
+        return cls(
+            distance_rel_sd=vision.distance_sd_fraction,
+            azimuth_sd=math.radians(vision.azimuth_sd_deg),
+            elevation_sd=math.radians(vision.elevation_sd_deg),
+            calibration_half_range=vision.calibration_half_range_m,
+            distance_step=vision.distance_resolution_m,
+            angle_step=math.radians(vision.angle_resolution_deg),
+        )
 
     def polar_variances(self, polar: np.ndarray) -> np.ndarray:
         """(n, 3) polar observations -> (n, 3) variances of (d, az, el)."""
@@ -562,6 +574,8 @@ class LikelihoodSettings:
     a seen line (evaluated only for a few poses: hypotheses, estimates).
     ``missing_line_item`` (m): how much unexplained line counts as one
     unexplained observation in :attr:`FrameScore.explained`.
+    ``line_perceptor``: the server reports field lines (SimSpark); without
+    one (rcssservermj) an unseen line is no evidence at all.
     """
 
     floor_sd: float = 0.02
@@ -572,6 +586,7 @@ class LikelihoodSettings:
     missing_landmark_penalty: float = 4.0
     missing_line_penalty: float = 6.0
     missing_line_item: float = 0.25
+    line_perceptor: bool = True
 
 
 @dataclass(frozen=True)
@@ -749,7 +764,7 @@ class FrameLikelihood:
             missing = np.sum(in_view, axis=0, dtype=float)
             ll -= st.missing_landmark_penalty * missing
         unexplained = missing
-        if negative_lines:
+        if negative_lines and st.line_perceptor:
             length = missing_line_length(poses, self.frame, self.geometry, self.dz)
             ll = ll - st.missing_line_penalty * length
             unexplained = unexplained + length / st.missing_line_item

@@ -56,6 +56,8 @@ from typing import Optional
 import numpy as np
 
 from shared.field import SIMSPARK_FIELD, FieldModel
+from shared.attitude import AttitudeFilter
+from shared.platform import Platform
 from shared.geometry import camera_from_joints, camera_in_body
 from shared.robots import NAO, RobotModel
 from shared.schemas import Percept
@@ -183,6 +185,16 @@ class LocalizerParams:
             raise LocalizerError(f"resample_threshold must be in (0, 1], got {self.resample_threshold}")
 
     @classmethod
+    def for_platform(cls, platform: Platform, **overrides) -> "LocalizerParams":
+        """The parameters for a simulator: its vision noise, and line evidence only where lines are reported."""
+        base = dict(
+            vision_noise=VisionNoiseModel.of(platform.measurement_model),
+            likelihood=LikelihoodSettings(line_perceptor=platform.sees_lines),
+        )
+        base.update(overrides)
+        return cls(**base)
+
+    @classmethod
     def paper_algorithm1(cls, **overrides) -> "LocalizerParams":
         """The Apollo3D paper's Algorithm 1 as written: resample every frame, mean estimate, no refinement.
 
@@ -282,6 +294,8 @@ class Localizer:
         self.params = params or LocalizerParams()
         self.rng = rng if rng is not None else np.random.default_rng(seed)
         self._geometry = field_geometry(self.field_team)
+        #: the torso's roll and pitch (gyro + accelerometer), for the camera's elevation angles
+        self._attitude = AttitudeFilter()
         self._body_joints = tuple(j for j in robot.joints if j not in (robot.pan_joint, robot.tilt_joint))
         self._hypotheses = HypothesisSet(self.params.hypotheses)
         self._prev_odometry: Optional[tuple[float, float, float]] = None
@@ -346,19 +360,40 @@ class Localizer:
         if not all(math.isfinite(v) for v in (x, y, theta)):
             raise LocalizerError(f"beam pose must be finite, got {(x, y, theta)}")
         p = self.params
+        self._start_around(x, y, theta, p.beam_xy_half_range, p.beam_theta_half_range)
+
+    def start_near(self, x: float, y: float, theta: float, xy_half_range: float, theta_half_range: float) -> None:
+        """Start from a pose known only roughly: (x m, y m, theta rad) of the team frame, +- the half ranges.
+
+        For a restarted localizer that was told the agent's last published
+        estimate: the agent moved while no localizer ran, so the caller widens
+        the ranges with the time that passed. Particles are uniform in the box
+        and one hypothesis sits at the pose; a pose that turns out wrong is
+        caught by the usual recovery (sensor resetting when the view is not
+        explained).
+        """
+        if not all(math.isfinite(v) for v in (x, y, theta, xy_half_range, theta_half_range)):
+            raise LocalizerError(f"start pose and ranges must be finite, got {(x, y, theta, xy_half_range, theta_half_range)}")
+        if xy_half_range <= 0.0 or theta_half_range <= 0.0:
+            raise LocalizerError(f"start ranges must be positive, got {xy_half_range} m, {theta_half_range} rad")
+        self._start_around(x, y, theta, xy_half_range, min(theta_half_range, math.pi))
+
+    def _start_around(self, x: float, y: float, theta: float, xy_half_range: float, theta_half_range: float) -> None:
+        """Particles uniform in the box (x, y, theta) +- the half ranges; one hypothesis at its centre."""
+        p = self.params
         n = p.n_particles
         self._particles = np.column_stack(
             (
-                x + self.rng.uniform(-p.beam_xy_half_range, p.beam_xy_half_range, n),
-                y + self.rng.uniform(-p.beam_xy_half_range, p.beam_xy_half_range, n),
-                _wrap(theta + self.rng.uniform(-p.beam_theta_half_range, p.beam_theta_half_range, n)),
+                x + self.rng.uniform(-xy_half_range, xy_half_range, n),
+                y + self.rng.uniform(-xy_half_range, xy_half_range, n),
+                _wrap(theta + self.rng.uniform(-theta_half_range, theta_half_range, n)),
             )
         )
         self._weights = np.full(n, 1.0 / n)
         self._diffusion_var = (0.0, 0.0)
-        # the beam pose is in the team frame, so it also tells the field's halves apart: one hypothesis
+        # the pose is in the team frame, so it also tells the field's halves apart: one hypothesis
         self._hypotheses.clear()
-        cov = np.diag([p.beam_xy_half_range**2 / 3.0] * 2 + [p.beam_theta_half_range**2 / 3.0])
+        cov = np.diag([xy_half_range**2 / 3.0] * 2 + [theta_half_range**2 / 3.0])
         self._hypotheses.add(np.array([x, y, _wrap(theta)]), self._dz[0], self._dz[1], 0.0, cov)
         self._bad_frames = 0
         self._reset_pending = False
@@ -370,8 +405,9 @@ class Localizer:
         """Advance by one percept: motion update always, observation update when it carries vision."""
         self._motion_update(percept)
         self._watch_events(percept)
+        attitude = self._attitude.update(percept.server_time_s, percept.gyro_dps, percept.acc_mps2)
         if percept.vision is not None and not self._fallen:
-            position, rotation = camera_from_joints(self.robot, percept.joints_rad, percept.acc_mps2)
+            position, rotation = camera_from_joints(self.robot, percept.joints_rad, attitude=attitude)
             frame = build_frame(percept.vision, self.field_team, position, rotation, self.params.vision_noise)
             if not frame.is_empty:
                 self._observation_update(frame)

@@ -32,7 +32,8 @@ import zlib
 from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator, Optional, Sequence
 
-from shared.field import SIMSPARK_FIELD, FieldModel
+from shared.field import FieldModel, field_by_name
+from shared.platform import Platform, platform_of_server
 from shared.schemas import AgentId, Percept, SchemaError
 from services.localizer.particle_filter import Localizer, LocalizerParams
 
@@ -45,25 +46,43 @@ class ReplayError(ValueError):
     """A record that cannot be replayed; the message names its line (1-based)."""
 
 
-def _simspark_parser() -> Callable[[bytes, AgentId], Percept]:
+def _parser(server: str) -> Callable[[bytes, AgentId], Percept]:
+    """The perception parser (raw bytes, agent -> Percept) of ``server``'s recordings; truth is stripped."""
+    from services.agent_io.mujoco_percept import parse_mujoco_perception
     from services.agent_io.simspark_percept import PerceptionError, parse_perception
+
+    parser = parse_mujoco_perception if server == "mujoco" else parse_perception
 
     def parse(raw: bytes, agent: AgentId) -> Percept:
         try:
-            return parse_perception(raw, agent).percept
+            return parser(raw, agent).percept
         except PerceptionError as exc:
             raise ReplayError(f"bad perception: {exc}") from None
 
     return parse
 
 
-def server_setup(server: str) -> tuple[FieldModel, Callable[[bytes, AgentId], Percept]]:
-    """The field and the perception parser (raw bytes, agent -> Percept) of recordings from ``server``."""
-    if server == "simspark":
-        return SIMSPARK_FIELD, _simspark_parser()
-    if server == "mujoco":
-        raise ReplayError("replaying rcssservermj recordings is not supported yet (no perception parser for it)")
-    raise ReplayError(f"unknown server {server!r}; known: {', '.join(SERVERS)}")
+def server_setup(server: str, field: str = "") -> tuple[FieldModel, Callable[[bytes, AgentId], Percept]]:
+    """The field and the perception parser (raw bytes, agent -> Percept) of recordings from ``server``.
+
+    ``field``: the field model's name (:func:`shared.field.field_by_name`);
+    empty: the server's default (rcssservermj: the 7 v 7 field).
+    """
+    if server not in SERVERS:
+        raise ReplayError(f"unknown server {server!r}; known: {', '.join(SERVERS)}")
+    model = field_by_name(field or platform_of(server).field)
+    return model, _parser(server)
+
+
+def platform_of(server: str) -> Platform:
+    """The platform (robot, vision noise) of recordings from ``server`` ("simspark" or "mujoco")."""
+    return platform_of_server(server)
+
+
+def default_params(server: str, n_particles: int | None = None) -> LocalizerParams:
+    """The localizer's parameters for recordings of ``server`` (its vision noise, whether it reports lines)."""
+    extra = {} if n_particles is None else {"n_particles": n_particles}
+    return LocalizerParams.for_platform(platform_of(server), **extra)
 
 
 def _agent(value: object) -> AgentId:
@@ -148,6 +167,8 @@ def replay_localization(
     parse.
     """
     field, parse = server_setup(server)
+    robot = platform_of(server).robot
+    params = params or default_params(server)
     localizers: dict[tuple[str, int], Localizer] = {}
     for record in read_records(path):
         agent = record.agent
@@ -155,7 +176,9 @@ def replay_localization(
             key = (agent.team, agent.unum)
             localizer = localizers.get(key)
             if localizer is None:
-                localizer = localizers[key] = Localizer(field, agent.side, params=params, seed=agent_seed(agent))
+                localizer = localizers[key] = Localizer(
+                    field, agent.side, robot=robot, params=params, seed=agent_seed(agent)
+                )
             if record.beam is not None:
                 localizer.beam(*record.beam)
             estimate = localizer.update(parse(record.raw.encode(), agent))

@@ -35,13 +35,15 @@ from services.localizer.particle_filter import Localizer
 from services.localizer.replay import (
     ReplayError,
     agent_seed,
+    default_params,
+    platform_of,
     print_replay,
     read_records,
     replay_arguments,
     server_setup,
 )
 from services.tracker.ball import TrackerInputError
-from services.tracker.world_tracker import WorldTracker
+from services.tracker.world_tracker import TrackerParams, VisionNoise, WorldTracker
 
 __all__ = ["ReplayError", "replay_tracking", "main"]
 
@@ -56,13 +58,19 @@ def replay_tracking(path: str, server: str = "simspark") -> Iterator[dict]:
     not parse, or that the tracker refuses (time running backwards).
     """
     field, parse = server_setup(server)
+    platform = platform_of(server)
+    params = default_params(server)
+    tracker_params = TrackerParams(vision=VisionNoise.of(platform.measurement_model))
     agents: dict[tuple[str, int], tuple[Localizer, WorldTracker]] = {}
     for record in read_records(path):
         agent = record.agent
         try:
             key = (agent.team, agent.unum)
             if key not in agents:
-                agents[key] = (Localizer(field, agent.side, seed=agent_seed(agent)), WorldTracker(field, agent))
+                agents[key] = (
+                    Localizer(field, agent.side, robot=platform.robot, params=params, seed=agent_seed(agent)),
+                    WorldTracker(field, agent, robot=platform.robot, params=tracker_params),
+                )
             localizer, tracker = agents[key]
             if record.beam is not None:
                 localizer.beam(*record.beam)

@@ -13,20 +13,27 @@ from dataclasses import dataclass
 from shared import keys
 from shared.cycle_sync import ByCycle
 from shared.field import field_by_name
+from shared.platform import platform_by_name
 from shared.schemas import Percept, Pose, TeamReport
 from shared.estimate_log import EstimateBatcher
 from shared.service import Service
 
 from services.tracker.ball import TrackerInputError
-from services.tracker.world_tracker import WorldTracker
+from services.tracker.world_tracker import TrackerParams, VisionNoise, WorldTracker
 
 
 @dataclass
 class TrackerSettings:
     team: str = "Apollo3D"
     unum: int = 1
-    field: str = "simspark"
+    #: the simulator's robot and vision noise (:mod:`shared.platform`): simspark or rcssservermj
+    platform: str = "simspark"
+    #: the field model; empty: the platform's
+    field: str = ""
     pose_timeout_s: float = 0.5
+    #: a pose stream this many cycles behind the percept is taken as silent (the localizer is
+    #: restarting): track with the last pose at once instead of waiting every cycle
+    stale_after_cycles: int = 5
     #: fuse a teammate's ball report only when our own sighting is older than this (s).
     #: Reports are for the ball we do not see; while we see it, a delayed report adds only
     #: the teammate's errors, and through the delayed-position model they reach the velocity
@@ -40,15 +47,19 @@ class TrackerService(Service):
     def __init__(self, settings: TrackerSettings) -> None:
         super().__init__(settings.team, settings.unum)
         self.settings = settings
-        self.field = field_by_name(settings.field)
+        self.platform = platform_by_name(settings.platform)
+        self.field = field_by_name(settings.field or self.platform.field)
+        self._params = TrackerParams(vision=VisionNoise.of(self.platform.measurement_model))
         self._tracker: WorldTracker | None = None
         self._poses: ByCycle[Pose] = ByCycle()
         self._reports: list[TeamReport] = []
 
     async def _pose_for(self, cycle: int) -> Pose | None:
-        pose, fresh = await self._poses.wait_for(cycle, self.settings.pose_timeout_s)
+        latest = self._poses.latest
+        silent = latest is not None and cycle - latest.cycle >= self.settings.stale_after_cycles
+        pose, fresh = await self._poses.wait_for(cycle, 0.0 if silent else self.settings.pose_timeout_s)
         if not fresh:
-            self.count("pose_timeouts")
+            self.count("stale_pose_cycles" if silent else "pose_timeouts")
         return pose
 
     def _on_report(self, report: TeamReport) -> None:
@@ -86,7 +97,9 @@ class TrackerService(Service):
             if pose is None:
                 continue
             if self._tracker is None or self._tracker.agent.side != percept.agent.side:
-                self._tracker = WorldTracker(self.field.in_team_frame(percept.agent.side), percept.agent)
+                self._tracker = WorldTracker(
+                    self.field, percept.agent, robot=self.platform.robot, params=self._params
+                )
             try:
                 self._tracker.on_percept(percept, pose)
             except TrackerInputError as exc:

@@ -40,8 +40,9 @@ from typing import Any
 import numpy as np
 
 from shared.field import FieldModel
+from shared.attitude import AttitudeFilter
 from shared.geometry import body_to_field, camera_from_joints, camera_to_body
-from shared.vision_model import SIMSPARK_VISION
+from shared.vision_model import SIMSPARK_VISION, VisionModel
 from shared.robots import NAO, RobotModel
 from shared.schemas import AgentId, BallEstimate, Percept, Pose, WorldModel
 from services.tracker.ball import BallFilter, BallTracker, BallTrackerParams, TrackerInputError
@@ -77,6 +78,18 @@ class VisionNoise:
     calibration_half_range_m: float = SIMSPARK_VISION.calibration_half_range_m
     distance_resolution_m: float = SIMSPARK_VISION.distance_resolution_m
     angle_resolution_rad: float = math.radians(SIMSPARK_VISION.angle_resolution_deg)
+
+    @classmethod
+    def of(cls, vision: VisionModel) -> "VisionNoise":
+        """The noise of a server's vision perceptor (:mod:`shared.vision_model`)."""
+        return cls(
+            distance_sd_fraction=vision.distance_sd_fraction,
+            azimuth_sd_rad=math.radians(vision.azimuth_sd_deg),
+            elevation_sd_rad=math.radians(vision.elevation_sd_deg),
+            calibration_half_range_m=vision.calibration_half_range_m,
+            distance_resolution_m=vision.distance_resolution_m,
+            angle_resolution_rad=math.radians(vision.angle_resolution_deg),
+        )
 
     def polar_variances(self, distance: np.ndarray) -> np.ndarray:
         """(N, 3) variances of (d, az, el) for observations at ``distance`` (N,) metres."""
@@ -193,6 +206,8 @@ class WorldTracker:
         self.params = params or TrackerParams()
         self.ball: BallFilter = ball_filter if ball_filter is not None else BallTracker(self.params.ball)
         self.players = PlayerTracks(self.params.players)
+        #: the torso's roll and pitch (gyro + accelerometer), for the camera's elevation angles
+        self._attitude = AttitudeFilter()
         self._cycle: int | None = None
         self._ball_seen = False
         self.counters = {
@@ -232,6 +247,7 @@ class WorldTracker:
             raise TrackerInputError(f"percept of {percept.agent} given to the tracker of {self.agent}")
         self._advance(percept.cycle)
         self.counters["percepts"] += 1
+        attitude = self._attitude.update(percept.server_time_s, percept.gyro_dps, percept.acc_mps2)
         vision = percept.vision
         if vision is None:
             return
@@ -241,7 +257,7 @@ class WorldTracker:
             self.counters["vision_without_pose"] += 1
             return
         mean, cov = pose_arrays(pose)
-        cam_pos, cam_rot = camera_from_joints(self.robot, percept.joints_rad, percept.acc_mps2)
+        cam_pos, cam_rot = camera_from_joints(self.robot, percept.joints_rad, attitude=attitude)
 
         # One projection for the ball and every body part of every robot seen.
         polars: list[tuple[float, float, float]] = []
