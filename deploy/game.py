@@ -355,6 +355,9 @@ def process_specs(
                 },
             }
             ident = ["--team", team.name, "--unum", str(unum)]
+            # rcssserver3d in sync mode hangs when agents join concurrently: one at a time
+            # (agent_io is alive once its scene/init went out).
+            one_at_a_time = plan.platform.name == "simspark" and not plan.embedded
             if plan.layout == "process-per-agent":
                 argv = _cli("service", "agent", *join(team.name, unum, "agent"), *ident)
                 for svc, values in per_service.items():
@@ -364,6 +367,7 @@ def process_specs(
                         f"{team.name}-{unum}",
                         argv,
                         alive_keys=[keys.agent_alive(team.name, unum, s) for s in AGENT_SERVICES],
+                        gate=one_at_a_time,
                     )
                 )
             else:
@@ -373,6 +377,7 @@ def process_specs(
                             f"{team.name}-{unum}-{svc}",
                             _cli("service", svc, *join(team.name, unum, svc), *ident, *_sets(per_service[svc])),
                             alive_keys=[keys.agent_alive(team.name, unum, svc)],
+                            gate=one_at_a_time and svc == "agent_io",
                         )
                     )
     return specs

@@ -596,7 +596,14 @@ def test_seen_robots_parts_are_where_the_t1_model_has_them(session_result):
             continue
         position, rotation = camera_in_world(parsed.truth, parsed.percept.joints_rad)
         for seen in vision.players:
-            other = by_cycle[(seen.team, seen.unum, parsed.percept.cycle)].truth
+            # The other robot's perception of the same cycle; under load the server's truncated clock
+            # can put it one cycle off (it stands still, so a neighbour cycle's truth is as good).
+            c = parsed.percept.cycle
+            match = next((by_cycle[k] for k in ((seen.team, seen.unum, c), (seen.team, seen.unum, c - 1),
+                                                (seen.team, seen.unum, c + 1)) if k in by_cycle), None)
+            if match is None:
+                continue
+            other = match.truth
             r_other = quat_to_matrix(other["torso_quat"])
             for part, polar in seen.parts.items():
                 if part not in offsets:

@@ -135,6 +135,9 @@ def default_robot_type(unum: int) -> int:
 
 class AgentIOService(Service):
     name = "agent_io"
+    # Alive means linked to the server: the token is declared once scene/init went out, so a
+    # deploy can connect sync-mode agents to rcssserver3d one at a time (concurrent joins hang it).
+    alive_at_start = False
 
     def __init__(self, settings: AgentIOSettings) -> None:
         super().__init__(settings.team, settings.unum)
@@ -202,6 +205,7 @@ class AgentIOService(Service):
             write_frame(writer, b"(syn)")
         await writer.drain()
         self.gauges["connected"] = 1.0
+        self.declare_alive()
         while True:
             percept = await self._next_percept(reader, parse_perception)
             if percept is False:
@@ -237,6 +241,7 @@ class AgentIOService(Service):
         write_frame(writer, mujoco_effectors.init_message(T1, s.team, s.unum).encode("ascii"))
         await writer.drain()
         self.gauges["connected"] = 1.0
+        self.declare_alive()
         while True:
             percept = await self._next_percept(reader, parse_mujoco_perception)
             if percept is False:
