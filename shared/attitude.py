@@ -30,8 +30,9 @@ gravity (a jolt: a beam, a push, a step) does not correct the estimate,
 which then follows the gyroscope alone. What is not a sway is not smoothed:
 after a gap of more than ``max_step_s`` (a reconnection, a replay's jump),
 or when quiet accelerometer samples disagree by more than ``reset_rad`` for
-``reset_samples`` in a row (a fall, getting up, a beam), the estimate
-restarts from the accelerometer and forgets the bias.
+``reset_samples`` in a row (a fall, a beam), or by more than ``flip_rad``
+in one quiet sample (lying down, standing up again), the estimate restarts
+from the accelerometer and forgets the bias.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ class AttitudeParams:
     max_step_s: float = 0.1
     reset_rad: float = 0.35
     reset_samples: int = 3
+    flip_rad: float = 0.8
     quiet_mps2: float = 1.0
 
     def __post_init__(self) -> None:
@@ -94,9 +96,12 @@ class AttitudeFilter:
             return self.roll, self.pitch
         dt = time_s - self._time_s
         self._time_s = time_s
-        disagrees = quiet and max(abs(roll_acc - self.roll), abs(pitch_acc - self.pitch)) > p.reset_rad
+        gap = max(abs(roll_acc - self.roll), abs(pitch_acc - self.pitch))
+        disagrees = quiet and gap > p.reset_rad
         self._disagreeing = self._disagreeing + 1 if disagrees else 0
-        if dt > p.max_step_s or self._disagreeing >= p.reset_samples:
+        # a quiet sample this far off is no sway: lying down, or up again
+        flipped = quiet and gap > p.flip_rad
+        if dt > p.max_step_s or self._disagreeing >= p.reset_samples or flipped:
             self.roll, self.pitch = roll_acc, pitch_acc
             self.bias = [0.0, 0.0]
             self._disagreeing = 0

@@ -57,11 +57,14 @@ def test_a_jolt_is_ignored_and_a_fall_restarts_it():
     # one violent sample (a beam, a push): far from gravity's magnitude, so not a tilt
     filt.update(50 * 0.02, (0.0, 100.0, 0.0), (-25.0, 0.0, 4.0))
     assert abs(filt.pitch) < math.radians(3)
-    # lying on its back: quiet samples that disagree for reset_samples cycles in a row
-    lying = (9.81, 0.0, 0.0)
-    pitches = [filt.update((51 + k) * 0.02, (0.0, 0.0, 0.0), lying)[1] for k in range(AttitudeParams().reset_samples)]
-    assert pitches[-1] == pytest.approx(torso_tilt_from_acc(lying)[1])
+    # leaning 30 deg (a slow fall): quiet samples that disagree for reset_samples cycles in a row
+    leaning = (-9.81 * math.sin(0.52), 0.0, 9.81 * math.cos(0.52))
+    pitches = [filt.update((51 + k) * 0.02, (0.0, 0.0, 0.0), leaning)[1] for k in range(AttitudeParams().reset_samples)]
+    assert pitches[-1] == pytest.approx(torso_tilt_from_acc(leaning)[1])
     assert abs(pitches[0]) < math.radians(10)  # not at the first sample
+    # lying on its back, then up again: each at once (the first quiet sample)
+    assert filt.update(60 * 0.02, (0.0, 0.0, 0.0), (9.81, 0.0, 0.0))[1] == pytest.approx(-math.pi / 2, abs=1e-6)
+    assert filt.update(61 * 0.02, (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)) == pytest.approx((0.0, 0.0))
 
 
 def test_after_a_gap_it_restarts_from_the_accelerometer():

@@ -12,7 +12,7 @@ the embedded server's walk odometry; numbers with 2 decimals unless noted):
 * ``(GS (unum n) (team side) (sl ..) (sr ..) (t ..) (pm ..))``: the game
   state; ``unum`` and ``team`` only in the agent's first perception, as the
   real server sends them;
-* ``(GYR (n torso) (rt 0 0 omega))``: the body's turn rate (deg/s);
+* ``(GYR (n torso) (rt roll_rate pitch_rate omega))``: the torso's tilt rates and turn rate (deg/s);
 * ``(ACC (n torso) (a x y z))``: gravity in torso axes (m/s^2);
 * ``(HJ (n hj1) (ax pan))``, ``(HJ (n hj2) (ax tilt))``: the neck joints
   (degrees; hj2 with the robot's tilt sign);
@@ -84,7 +84,8 @@ def perception_text(
     else:
         parts.append(f"(GS {gs_common})")
     ax, ay, az = agent.acc_body()
-    parts.append(f"(GYR (n torso) (rt 0.00 0.00 {_f(math.degrees(agent.omega))}))")
+    gx, gy, gz = agent.gyro_body_dps()
+    parts.append(f"(GYR (n torso) (rt {_f(gx)} {_f(gy)} {_f(gz)}))")
     parts.append(f"(ACC (n torso) (a {_f(ax)} {_f(ay)} {_f(az)}))")
     parts.append(f"(HJ (n hj1) (ax {_f(math.degrees(agent.head_pan))}))")
     parts.append(f"(HJ (n hj2) (ax {_f(math.degrees(agent.head_tilt) / NAO.tilt_joint_sign)}))")

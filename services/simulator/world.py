@@ -316,6 +316,9 @@ class AgentState:
     kick_s_left: float = 0.0
     torso_roll: float = 0.0
     torso_pitch: float = 0.0
+    #: how fast the torso tilted during the last step (rad/s): what the gyroscope reads about x and y
+    torso_roll_rate: float = 0.0
+    torso_pitch_rate: float = 0.0
     standing_torso_height: float = NAO.torso_height
     torso_height: float = NAO.torso_height
     beam_pose: Optional[tuple[float, float, float]] = None
@@ -359,8 +362,12 @@ class AgentState:
         return (-sp * g, sr * cp * g, cr * cp * g)
 
     def gyro_body_dps(self) -> tuple[float, float, float]:
-        """The gyroscope reading (deg/s) about the torso axes: the turn rate only."""
-        return (0.0, 0.0, math.degrees(self.omega))
+        """The gyroscope reading (deg/s) about the torso axes: the tilt rates (a fall, getting up) and the turn rate.
+
+        Consistent with :meth:`acc_body_mps2`, so that an attitude filter fusing
+        both (shared/attitude.py) sees one motion, as on a real server.
+        """
+        return (math.degrees(self.torso_roll_rate), math.degrees(self.torso_pitch_rate), math.degrees(self.omega))
 
 
 @dataclass(frozen=True, slots=True)
@@ -594,11 +601,15 @@ class World:
         agents = list(self.agents.values())
         b = self.ball
         self.ball_previous = (b.x, b.y, b.z)
+        tilts = [(a.torso_roll, a.torso_pitch) for a in agents]
         if agents:
             noise = self.rng.standard_normal((len(agents), 6)).tolist()
             for agent, eps in zip(agents, noise):
                 self._step_agent(agent, dt, eps, events)
             self._resolve_player_contacts(agents, dt, events)
+        for a, (roll, pitch) in zip(agents, tilts):
+            a.torso_roll_rate = (a.torso_roll - roll) / dt
+            a.torso_pitch_rate = (a.torso_pitch - pitch) / dt
         self._step_ball(agents, dt, events)
         return events
 
