@@ -325,3 +325,23 @@ def test_a_game_with_the_world_a_striker_scores():
             break
     assert modes == ["KickOff_Left", "PlayOn", "Goal_Left"]
     assert ref.score == {"left": 1, "right": 0} and kicks >= 2
+
+
+def test_with_auto_kick_off_the_second_half_starts_by_itself():
+    """The embedded server referees itself: a second half must not wait for a kick-off nobody sends
+    (a 30-minute soak stalled in BeforeKickOff from the half-time on)."""
+    world, ref = setup(half_time_s=1.0, first_kick_off="left", auto_kick_off_s=0.5)
+    tick(world, ref, 0.6)
+    assert ref.play_mode == "KickOff_Left"
+    ref.step(DT, touch(world, "left", 2))
+    tick(world, ref, 1.0)
+    assert ref.play_mode == "BeforeKickOff" and ref.half == 2
+    tick(world, ref, 0.6)
+    assert ref.play_mode == "KickOff_Right"
+
+
+def test_the_embedded_server_referees_every_kick_off_itself():
+    from services.simulator.server import SimulatorService, SimulatorSettings
+
+    assert SimulatorService(SimulatorSettings(auto_kickoff_s=0.5)).referee.params.auto_kick_off_s == 0.5
+    assert SimulatorService(SimulatorSettings(auto_kickoff_s=-1.0)).referee.params.auto_kick_off_s is None

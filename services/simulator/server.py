@@ -83,7 +83,7 @@ class SimulatorSettings:
     #: cycles start once this many agents joined (0: at once)
     start_agents: int = 0
     start_timeout_s: float = 60.0
-    #: kick off by itself this long (sim seconds) after the cycles start (<0: never)
+    #: kick off by itself this long (sim seconds) into every BeforeKickOff, first and second half (<0: never)
     auto_kickoff_s: float = 1.0
     #: longest wait for an agent's (syn) before the cycle goes on without it (wall s)
     syn_timeout_s: float = 2.0
@@ -146,7 +146,12 @@ class SimulatorService(Service):
         self.vision = VisionSensor(
             self.field, VisionParams(noise=settings.vision_noise), np.random.default_rng(seeds[1])
         )
-        self.referee = Referee(self.field, self.world, RefereeParams(half_time_s=settings.half_time_s))
+        # Every BeforeKickOff (the first half's, the second half's) ends after auto_kickoff_s:
+        # nobody else referees the embedded server.
+        auto = settings.auto_kickoff_s if settings.auto_kickoff_s >= 0 else None
+        self.referee = Referee(
+            self.field, self.world, RefereeParams(half_time_s=settings.half_time_s, auto_kick_off_s=auto)
+        )
         self.team_names: dict[str, str] = {}
         self.agents: dict[tuple[str, int], AgentConnection] = {}
         self.connections: set[AgentConnection] = set()
@@ -190,7 +195,6 @@ class SimulatorService(Service):
         self.started.set()
         period = CYCLE_S
         next_tick = time.monotonic()
-        kickoff_cycle = None if s.auto_kickoff_s < 0 else round(s.auto_kickoff_s / CYCLE_S)
         stop_cycle = round(s.stop_after_s / CYCLE_S) if s.stop_after_s > 0 else None
         while not self._stop.is_set():
             self._send_perceptions()
@@ -202,9 +206,6 @@ class SimulatorService(Service):
             events = self.world.step(CYCLE_S)
             self.referee.step(CYCLE_S, events)
             self.cycle += 1
-            if kickoff_cycle is not None and self.cycle >= kickoff_cycle and self.referee.play_mode == "BeforeKickOff":
-                self.referee.kick_off("left")
-                kickoff_cycle = None
             self._publish_game_state()
             if stop_cycle is not None and self.cycle >= stop_cycle:
                 break
