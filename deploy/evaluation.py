@@ -190,9 +190,12 @@ def players_near_ball(truth: GroundTruth, side: str, radius_m: float = HeroRule.
 
 
 class GameEvaluator:
-    def __init__(self, hero_rule: HeroRule = HeroRule()) -> None:
+    def __init__(self, hero_rule: HeroRule = HeroRule(), estimate_modes: frozenset[str] | None = frozenset({"PlayOn"})) -> None:
         self._truth: OrderedDict[int, GroundTruth] = OrderedDict()
         self.hero_rule = hero_rule
+        #: the play modes whose cycles score the estimates (None: every cycle, e.g. on a server
+        #: someone else referees, which may never leave BeforeKickOff)
+        self.estimate_modes = estimate_modes
         #: per side: PlayOn cycles, cycles with exactly one acting Hero, summed players near the ball
         self.hero_cycles = {"left": 0, "right": 0}
         self.single_hero_cycles = {"left": 0, "right": 0}
@@ -252,7 +255,7 @@ class GameEvaluator:
             if truth is None:
                 self.unmatched_rows += 1
                 continue
-            if truth.play_mode != "PlayOn":
+            if self.estimate_modes is not None and truth.play_mode not in self.estimate_modes:
                 continue
             if log.what == "pose":
                 me = next((a for a in truth.agents if a.side == agent.side and a.unum == agent.unum), None)
@@ -305,6 +308,7 @@ class GameEvaluator:
                 "lost_fraction": round(float(np.mean(np.array(pose) > LOST_ERROR_M)), 5) if pose else None,
                 "confident_wrong_fraction": round(self.confident_wrong / len(pose), 5) if pose else None,
                 "samples": len(pose),
+                "play_modes": "all" if self.estimate_modes is None else sorted(self.estimate_modes),
                 # each agent's own figures, "<team>/<unum>" -> {...}: a bad agent does not hide in the mean
                 "per_agent": {
                     name: {

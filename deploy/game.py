@@ -748,6 +748,9 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
             loop.add_signal_handler(sig, stop.set)
     (run_dir / "plan.json").write_text(json.dumps(asdict(plan), indent=2))
     mon = GameMonitor()
+    if plan.server_url:
+        # Someone else's server: we do not referee it, and it may never leave BeforeKickOff.
+        mon.evaluator.estimate_modes = None
     session = None
     interactive = sys.stderr.isatty()
     wall0 = time.monotonic()

@@ -57,3 +57,16 @@ def test_rows_without_truth_are_counted_not_scored():
     ev = GameEvaluator()
     ev.on_log(EstimateLog(AgentId("A", 1), "pose", [99], [(0, 0, 0, 1)]))
     assert ev.unmatched_rows == 1 and ev.summary()["localization"]["rmse_m"] is None
+
+
+def test_every_mode_counts_where_nobody_kicks_off_and_each_agent_is_reported():
+    ev = GameEvaluator(estimate_modes=None)  # a server someone else referees: it may stay in BeforeKickOff
+    for c in range(4):
+        ev.on_truth(_truth(c, "BeforeKickOff"))
+    ev.on_log(EstimateLog(AgentId("A", 1, "left"), "pose", [0, 1, 2, 3], [(-2.9, 2.0, 0.5, 1.0)] * 4))
+    ev.on_log(EstimateLog(AgentId("B", 1, "right"), "pose", [0, 1, 2, 3], [(-4.0, 1.0, 0.0, 1.0)] * 4))
+    loc = ev.summary()["localization"]
+    assert loc["samples"] == 8 and loc["play_modes"] == "all"
+    assert loc["per_agent"]["A/1"]["p95_m"] == pytest.approx(0.1, abs=1e-4)
+    assert loc["per_agent"]["B/1"]["max_m"] == pytest.approx(0.0, abs=1e-6)
+    assert GameEvaluator().summary()["localization"]["play_modes"] == ["PlayOn"]
