@@ -24,7 +24,7 @@ restarted localizer starts from there.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from shared import keys
 from shared.cycle_sync import ByCycle
@@ -41,6 +41,10 @@ from services.coordinator.team_channel import TeamChannelAgent
 
 #: "skeleton": the walking skeleton's behaviour; the others are the tactic layer's profiles
 PROFILES = ("voting", "nearest", "no-comm", "skeleton")
+
+
+#: a second beam in one stop of play needs a pose at least this confident (0..1)
+REBEAM_CONFIDENCE = 0.5
 
 
 @dataclass
@@ -220,7 +224,14 @@ class CoordinatorService(Service):
             if percept.play_mode not in BEAM_MODES:
                 self._last_beam_cycle = None
             elif action.beam is not None:
-                self._last_beam_cycle = percept.cycle
+                if self._last_beam_cycle is not None and (pose is None or pose.confidence < REBEAM_CONFIDENCE):
+                    # Beamed already in this stop and now lost: most likely the beam itself (the
+                    # robot sways, the server applies it a cycle or two late). Another beam would
+                    # only start the localizer over again; wait until it is sure we are elsewhere.
+                    action = replace(action, beam=None)
+                    self.count("rebeams_withheld")
+                else:
+                    self._last_beam_cycle = percept.cycle
             action_pub.put(action)
             self.count("actions_published")
             if s.profile != "no-comm":
