@@ -248,6 +248,10 @@ def main(argv: list[str] | None = None) -> int:
         seconds=args.minutes * 60.0,
         fast=True,
         seed=args.seed,
+        # Halves long enough that the game is still being played at the end (a soak of the
+        # league's 2 x 300 s would spend its second part in GameOver); the clock stops in
+        # the breaks, so the game time is shorter than the simulated time.
+        simulator_settings={"half_time_s": max(300.0, args.minutes * 60.0)},
         layout=args.layout,
         run_dir=args.run_dir or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-soak-seed{args.seed}",
         json_output=args.json,
