@@ -22,9 +22,12 @@ platform        robot    vision           field               channel codec
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 from urllib.parse import urlparse
 
 from shared.robots import NAO, T1, RobotModel
+if TYPE_CHECKING:
+    from shared.field import FieldModel
 from shared.vision_model import MUJOCO_MEASUREMENT_MODEL, MUJOCO_VISION, SIMSPARK_VISION, VisionModel
 
 __all__ = ["Platform", "PLATFORMS", "platform_by_name", "platform_of_server", "SERVER_SCHEMES", "parse_server_url"]
@@ -45,6 +48,12 @@ class Platform:
     measurement: VisionModel | None = None
     #: the vision perceptor reports field lines (SimSpark does; rcssservermj only markers)
     sees_lines: bool = True
+
+    def field_model(self, name: str = "") -> "FieldModel":
+        """The field model called ``name`` (:func:`shared.field.field_by_name`); empty: this platform's."""
+        from shared.field import field_by_name
+
+        return field_by_name(name or self.field)
 
     @property
     def measurement_model(self) -> VisionModel:

@@ -28,7 +28,6 @@ from dataclasses import dataclass, replace
 
 from shared import keys
 from shared.cycle_sync import ByCycle
-from shared.field import field_by_name
 from shared.schemas import Hear, Percept, Pose, Say, WorldModel
 from shared.service import Service
 from shared.platform import platform_by_name
@@ -79,7 +78,7 @@ class CoordinatorService(Service):
         super().__init__(settings.team, settings.unum)
         self.settings = settings
         self.platform = platform_by_name(settings.platform)
-        self.field = field_by_name(settings.field or self.platform.field)
+        self.field = self.platform.field_model(settings.field)
         self.params = BehaviourParams()
         self._poses: ByCycle[Pose] = ByCycle()
         self._worlds: ByCycle[WorldModel] = ByCycle()

@@ -32,8 +32,8 @@ import zlib
 from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator, Optional, Sequence
 
-from shared.field import FieldModel, field_by_name
-from shared.platform import Platform, platform_of_server
+from shared.field import FieldModel
+from shared.platform import platform_of_server
 from shared.schemas import AgentId, Percept, SchemaError
 from services.localizer.particle_filter import Localizer, LocalizerParams
 
@@ -70,19 +70,14 @@ def server_setup(server: str, field: str = "") -> tuple[FieldModel, Callable[[by
     """
     if server not in SERVERS:
         raise ReplayError(f"unknown server {server!r}; known: {', '.join(SERVERS)}")
-    model = field_by_name(field or platform_of(server).field)
+    model = platform_of_server(server).field_model(field)
     return model, _parser(server)
-
-
-def platform_of(server: str) -> Platform:
-    """The platform (robot, vision noise) of recordings from ``server`` ("simspark" or "mujoco")."""
-    return platform_of_server(server)
 
 
 def default_params(server: str, n_particles: int | None = None) -> LocalizerParams:
     """The localizer's parameters for recordings of ``server`` (its vision noise, whether it reports lines)."""
     extra = {} if n_particles is None else {"n_particles": n_particles}
-    return LocalizerParams.for_platform(platform_of(server), **extra)
+    return LocalizerParams.for_platform(platform_of_server(server), **extra)
 
 
 def _agent(value: object) -> AgentId:
@@ -167,7 +162,7 @@ def replay_localization(
     parse.
     """
     field, parse = server_setup(server)
-    robot = platform_of(server).robot
+    robot = platform_of_server(server).robot
     params = params or default_params(server)
     localizers: dict[tuple[str, int], Localizer] = {}
     for record in read_records(path):

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared import keys
-from shared.field import field_by_name
 from shared.platform import platform_by_name
 from shared.schemas import Action, Percept, Pose
 from shared.estimate_log import EstimateBatcher
@@ -56,7 +55,7 @@ class LocalizerService(Service):
         super().__init__(settings.team, settings.unum)
         self.settings = settings
         self.platform = platform_by_name(settings.platform)
-        self.field = field_by_name(settings.field or self.platform.field)
+        self.field = self.platform.field_model(settings.field)
         self._filter: Localizer | None = None
         self._side: str | None = None
         #: the agent's last pose as published before this localizer started (a restart), if any

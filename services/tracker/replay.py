@@ -31,12 +31,12 @@ from __future__ import annotations
 import sys
 from typing import Iterator, Optional, Sequence
 
+from shared.platform import platform_of_server
 from services.localizer.particle_filter import Localizer
 from services.localizer.replay import (
     ReplayError,
     agent_seed,
     default_params,
-    platform_of,
     print_replay,
     read_records,
     replay_arguments,
@@ -58,7 +58,7 @@ def replay_tracking(path: str, server: str = "simspark") -> Iterator[dict]:
     not parse, or that the tracker refuses (time running backwards).
     """
     field, parse = server_setup(server)
-    platform = platform_of(server)
+    platform = platform_of_server(server)
     params = default_params(server)
     tracker_params = TrackerParams(vision=VisionNoise.of(platform.measurement_model))
     agents: dict[tuple[str, int], tuple[Localizer, WorldTracker]] = {}

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 from shared import keys
 from shared.cycle_sync import ByCycle
-from shared.field import field_by_name
 from shared.platform import platform_by_name
 from shared.schemas import Percept, Pose, TeamReport
 from shared.estimate_log import EstimateBatcher
@@ -48,7 +47,7 @@ class TrackerService(Service):
         super().__init__(settings.team, settings.unum)
         self.settings = settings
         self.platform = platform_by_name(settings.platform)
-        self.field = field_by_name(settings.field or self.platform.field)
+        self.field = self.platform.field_model(settings.field)
         self._params = TrackerParams(vision=VisionNoise.of(self.platform.measurement_model))
         self._tracker: WorldTracker | None = None
         self._poses: ByCycle[Pose] = ByCycle()
