@@ -81,9 +81,11 @@ None (null) elsewhere, and when the error is still above 0.1 m at the end
 (``"recovered": false`` then says so).
 
 ``update_ms``: :func:`services.localizer.particle_filter.bench_update_ms`
--- the median wall time (1000 calls, 60 with ``--quick``) of the observation
+-- the wall time (1000 calls, 60 with ``--quick``) of the observation
 update (compile the frame's likelihood, weight all particles, normalize,
-ESS) at ``--particles``;
+ESS) at ``--particles``: the lowest median of ten blocks of calls, so that
+other processes on a shared core do not count (``update_ms_all_median``
+is the median over all calls, with them);
 ``vision_update_ms`` is all a vision frame costs the localizer there, and
 ``in_run_update_ms`` the median wall time of :meth:`Localizer.update` on the
 vision cycles of the runs (parsing excluded). Timings are the only
@@ -603,6 +605,7 @@ def run_benchmark(seed: int = 0, quick: bool = False, particles: int = 1000) -> 
         },
         "kld": {"scenarios": per_variant["kld"]},
         "vision_update_ms": _round(timing["vision_update_ms"], 4),
+        "update_ms_all_median": _round(timing["update_ms_all_median"], 4),
         "in_run_update_ms": _round(1e3 * float(np.median(in_run_updates)), 4),
         "benchmark": "localization",
         "seed": seed,

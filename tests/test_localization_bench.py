@@ -21,7 +21,7 @@ from shared.schemas import Percept
 SCENARIOS = ("standing", "walking", "turning", "sideline", "crowded", "kidnap", "fall")
 METRICS = ("rmse_m", "p95_m", "heading_rmse_deg", "recovery_s")
 #: values that are wall-clock measurements (everything else must repeat exactly for a seed)
-TIMINGS = ("update_ms", "vision_update_ms", "in_run_update_ms", "wall_s")
+TIMINGS = ("update_ms", "vision_update_ms", "in_run_update_ms", "wall_s", "update_ms_all_median")
 
 
 def _run(argv: list[str]) -> tuple[dict, str]:

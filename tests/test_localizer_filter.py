@@ -222,3 +222,35 @@ def test_before_any_vision_the_filter_is_lost():
     est = Localizer(FIELD, "left", seed=10).update(percept(0))
     assert est.lost and est.confidence == 0.0 and est.vision_frames == 0
     assert est.n_particles == 1000
+
+
+def _standing_with_odometry(loc, truth, rng, frames, players=()):
+    """A body standing at ``truth`` whose walk engine reports no motion; ``players`` are seen in every frame."""
+    from shared.schemas import Vision
+
+    est = None
+    for k in range(3 * frames):
+        vision = None
+        if k % 3 == 0:
+            seen = simulate_vision(FIELD, truth, rng)
+            vision = Vision(landmarks=seen.landmarks, lines=seen.lines, players=list(players))
+        est = loc.update(percept(k, vision, odometry=(0.0, 0.0, 0.0)))
+    return est
+
+
+def test_a_body_nobody_can_push_averages_its_frames_longer():
+    """Odometry still, legs still: the quiet motion floor, unless another robot is near enough to push."""
+    from shared.schemas import PlayerSeen
+
+    truth = (-4.0, 1.0, math.radians(10.0))
+    alone = Localizer(FIELD, "left", seed=1)
+    crowded = Localizer(FIELD, "left", seed=1)
+    alone.beam(*truth)
+    crowded.beam(*truth)
+    near = PlayerSeen("Other", 3, {"head": (0.8, 0.2, -0.3)})
+    own_arm = PlayerSeen("T", 2, {"llowerarm": (0.2, 0.5, -1.0)})  # its own arm is no pusher
+    est_alone = _standing_with_odometry(alone, truth, np.random.default_rng(2), 40, players=[own_arm])
+    est_crowded = _standing_with_odometry(crowded, truth, np.random.default_rng(2), 40, players=[near])
+    # the heading: the position variance also holds the calibration offset, the same for both
+    assert est_alone.cov[2, 2] < 0.5 * est_crowded.cov[2, 2]
+    assert errors(est_alone, truth)[0] < 0.005

@@ -66,7 +66,9 @@ def test_noise_grows_with_the_motion_and_has_a_floor():
 def test_track_prediction_covariance_matches_the_particles():
     """The refinement's linearized prediction and the particles' spread agree."""
     rng = np.random.default_rng(1)
-    noise = MotionNoise()
+    # moderate noise: the linearization is what is tested (at 30 % per step the heading noise
+    # makes the particles' cloud visibly banana-shaped)
+    noise = MotionNoise(trans_per_trans=0.10, rot_per_rot=0.10)
     delta = (0.06, -0.02, math.radians(4.0))
     start = np.array([2.0, 1.0, math.radians(60.0)])
     cov0 = np.diag([0.01**2, 0.01**2, math.radians(1.0) ** 2])
@@ -93,3 +95,11 @@ def test_a_still_body_is_one_whose_legs_and_torso_do_not_move():
     assert is_body_still(joints, panning, (0.0, 0.0, 0.0), legs)  # only the head moved
     assert not is_body_still(joints, dict(joints, llj1=0.2), (0.0, 0.0, 0.0), legs)
     assert not is_body_still(joints, joints, (0.0, 0.0, 40.0), legs)
+
+
+def test_the_quiet_floor_replaces_the_floor_only_when_asked():
+    noise = MotionNoise()
+    quiet = motion_sd((0.0, 0.0, 0.0), noise, quiet=True)
+    assert quiet == pytest.approx([noise.quiet_floor_xy, noise.quiet_floor_xy, noise.quiet_floor_theta])
+    assert noise.quiet_floor_xy < noise.floor_xy and noise.quiet_floor_theta < noise.floor_theta
+    assert motion_sd((0.1, 0.0, 0.0), noise)[0] == pytest.approx(noise.floor_xy + 0.1 * noise.trans_per_trans)

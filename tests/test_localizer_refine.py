@@ -17,6 +17,8 @@ from shared.schemas import LandmarkSeen, Vision
 
 FIELD = SIMSPARK_FIELD
 SETTINGS = RefineSettings()
+#: a standing agent alone: the Localizer fades only with another robot near
+STILL = RefineSettings(fade_gate=math.inf)
 
 
 def _frame(vision, pan=0.0):
@@ -96,3 +98,75 @@ def test_a_single_line_leaves_the_position_along_it_unknown():
     sd = np.sqrt(np.diag(track.cov))
     assert sd[1] < 0.01  # across the line (y)
     assert sd[0] > 0.25  # along the line (x): the prior's 0.3 m barely shrinks
+
+
+def _calibrated_track(mean, calibration_sd=0.005 / math.sqrt(3.0)):
+    sd = (0.02, 0.02, math.radians(0.5), 0.02, calibration_sd, calibration_sd)
+    return PoseTrack(np.asarray(mean, dtype=float), np.diag(np.square(sd)))
+
+
+def test_the_calibration_offset_is_estimated_from_the_disagreement_of_distances_and_angles():
+    """rcssserver3d's per-agent offset moves the angles and the line points, not the landmark distances.
+
+    The 6-state track weighs the two against each other and gets nearer the
+    offset and the true position than the 4-state track, which cannot tell
+    them apart (over a few seeds: the 2-decimal distances of a standing
+    agent round the same way frame after frame, so one run alone is noisy).
+    """
+    truth = np.array([-5.0, 2.0, math.radians(20.0)])
+    offset = np.array([0.004, -0.0035, 0.0])
+    errors_six, errors_four, offset_errors = [], [], []
+    for seed in range(11, 15):
+        rng = np.random.default_rng(seed)
+        six = _calibrated_track(np.concatenate((truth, [0.0, 0.0, 0.0])))
+        four = _track(np.append(truth, 0.0), sd=(0.02, 0.02, math.radians(0.5), 0.02))
+        for i in range(300):
+            pan = math.radians(60.0) * math.sin(0.05 * i)  # a scanning head sees the offset from many sides
+            frame = _frame(simulate_vision(FIELD, tuple(truth), rng, pan=pan, calibration=offset), pan=pan)
+            six.update(frame, FIELD, STILL)
+            four.update(frame, FIELD, STILL)
+        assert six.estimates_calibration and not four.estimates_calibration
+        errors_six.append(math.hypot(*(six.mean[:2] - truth[:2])))
+        errors_four.append(math.hypot(*(four.mean[:2] - truth[:2])))
+        offset_errors.append(math.hypot(*(six.mean[4:6] - offset[:2])))
+    assert np.mean(errors_six) < 0.7 * np.mean(errors_four)
+    assert np.mean(errors_six) < 0.004
+    assert np.mean(offset_errors) < 0.8 * math.hypot(*offset[:2])
+
+
+def test_estimating_the_offset_costs_little_when_there_is_none():
+    rng = np.random.default_rng(12)
+    truth = np.array([3.0, -1.0, math.radians(-120.0)])
+    six = _calibrated_track(np.concatenate((truth, [0.0, 0.0, 0.0])))
+    four = _track(np.append(truth, 0.0), sd=(0.02, 0.02, math.radians(0.5), 0.02))
+    for i in range(150):
+        pan = math.radians(60.0) * math.sin(0.05 * i)
+        frame = _frame(simulate_vision(FIELD, tuple(truth), rng, pan=pan), pan=pan)
+        six.update(frame, FIELD, STILL)
+        four.update(frame, FIELD, STILL)
+    error_six = math.hypot(*(six.mean[:2] - truth[:2]))
+    error_four = math.hypot(*(four.mean[:2] - truth[:2]))
+    assert error_six < error_four + 0.001
+    assert error_six < 0.003
+    assert math.hypot(*six.mean[4:6]) < 0.005  # within the prior's range
+
+
+def test_a_track_needs_four_or_six_states():
+    with pytest.raises(ValueError, match="pose track"):
+        PoseTrack(np.zeros(5), np.eye(5))
+
+
+def test_fading_lets_the_track_follow_a_move_its_motion_model_did_not_expect():
+    """A push of 4 cm nobody predicted: fading widens the prior so the frame's landmarks pull it over."""
+    rng = np.random.default_rng(13)
+    before = np.array([-4.0, 0.5, 0.0, 0.0])
+    pushed = before + (0.04, -0.03, 0.0, 0.0)
+    cov = np.diag(np.square((0.002, 0.002, math.radians(0.05), 0.005)))
+    fading, stiff = PoseTrack(before, cov), PoseTrack(before, cov)
+    no_fading = RefineSettings(fade_gate=math.inf)
+    for _ in range(3):
+        frame = _frame(simulate_vision(FIELD, tuple(pushed[:3]), rng))
+        fading.update(frame, FIELD, SETTINGS)
+        stiff.update(frame, FIELD, no_fading)
+    assert math.hypot(*(fading.mean[:2] - pushed[:2])) < 0.005
+    assert math.hypot(*(stiff.mean[:2] - pushed[:2])) > 0.01

@@ -129,24 +129,49 @@ class HypothesisSet:
     def _close(a: np.ndarray, b: np.ndarray, r_xy: float, r_theta: float) -> bool:
         return math.hypot(a[0] - b[0], a[1] - b[1]) < r_xy and abs(_wrap(a[2] - b[2])) < r_theta
 
-    def add(self, pose: np.ndarray, dz: float, dz_var: float, evidence: float, cov: np.ndarray | None = None) -> bool:
-        """A new hypothesis at ``pose`` (3,) unless one already covers it; returns whether it was added."""
+    def add(
+        self,
+        pose: np.ndarray,
+        dz: float,
+        dz_var: float,
+        evidence: float,
+        cov: np.ndarray | None = None,
+        calibration: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> bool:
+        """A new hypothesis at ``pose`` (3,) unless one already covers it; returns whether it was added.
+
+        ``calibration`` is the agent's calibration offset estimate, mean (2,)
+        and covariance (2, 2) (m, team frame); with it the track estimates
+        the offset too (:class:`~services.localizer.refine.PoseTrack`).
+        """
         s = self.settings
         if self.covers(pose):
             return False
         if cov is None:
             cov = np.diag([s.birth_sd_xy**2, s.birth_sd_xy**2, s.birth_sd_theta**2])
-        full = np.zeros((4, 4))
+        n = 4 if calibration is None else 6
+        full = np.zeros((n, n))
         full[:3, :3] = cov
         full[3, 3] = dz_var
-        self.items.append(Hypothesis(PoseTrack(np.append(pose, dz), full), evidence))
+        mean = np.append(pose, dz)
+        if calibration is not None:
+            mean = np.append(mean, calibration[0])
+            full[4:6, 4:6] = calibration[1]
+        self.items.append(Hypothesis(PoseTrack(mean, full), evidence))
         return True
 
-    def add_from_poses(self, poses: np.ndarray, dz: float, dz_var: float, evidence: float) -> int:
+    def add_from_poses(
+        self,
+        poses: np.ndarray,
+        dz: float,
+        dz_var: float,
+        evidence: float,
+        calibration: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> int:
         """Hypotheses from sensor-reset poses (M, 3), best first, clustered; returns how many were added."""
         s = self.settings
         idx = cluster_poses(poses, s.cluster_xy, s.cluster_theta, s.max_hypotheses)
-        return sum(self.add(poses[i], dz, dz_var, evidence) for i in idx)
+        return sum(self.add(poses[i], dz, dz_var, evidence, calibration=calibration) for i in idx)
 
     # --- update -------------------------------------------------------------------------------
     def update(self, likelihood: FrameLikelihood, refine: RefineSettings) -> None:

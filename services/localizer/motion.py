@@ -48,15 +48,25 @@ class MotionNoise:
     """Noise of the motion model (dimensionless ratios; floors per cycle in m and rad).
 
     ``still_*`` and ``moving_*`` are random-walk rates (per sqrt(second)) used
-    when there is no odometry, for a still and a moving body.
+    when there is no odometry, for a still and a moving body. ``quiet_floor_*``
+    replace the floors when the odometry shows no motion, the body is still
+    and no other robot is near enough to push it (the caller decides): then
+    nothing can move the body, and a standing agent averages its frames over
+    seconds instead of a fraction of one.
     """
 
-    trans_per_trans: float = 0.10
+    #: per cycle: a walk's slip is correlated over ~0.5 s (25 cycles), so a per-cycle white
+    #: noise needs about sqrt(2 tau / dt) = 7 times the 5 % relative slip to accumulate as much
+    #: error over a walk (0.05 * 7 = 0.35); with 0.10 a 1 m side-step's covariance was 2-3 times
+    #: too small
+    trans_per_trans: float = 0.30
     trans_per_rot: float = 0.02
-    rot_per_rot: float = 0.10
+    rot_per_rot: float = 0.30
     rot_per_trans: float = 0.05
     floor_xy: float = 0.0005
     floor_theta: float = math.radians(0.02)
+    quiet_floor_xy: float = 0.0001
+    quiet_floor_theta: float = math.radians(0.004)
     still_xy: float = 0.002
     still_theta: float = math.radians(0.05)
     moving_xy: float = 0.30
@@ -88,16 +98,21 @@ def compose(poses: np.ndarray, delta: np.ndarray) -> np.ndarray:
     return out
 
 
-def motion_sd(delta: tuple[float, float, float], noise: MotionNoise) -> np.ndarray:
-    """Standard deviations (3,) of the body-frame motion noise for one step's motion."""
+def motion_sd(delta: tuple[float, float, float], noise: MotionNoise, quiet: bool = False) -> np.ndarray:
+    """Standard deviations (3,) of the body-frame motion noise for one step's motion.
+
+    ``quiet``: the step is known to be motionless (see :class:`MotionNoise`), use the quiet floors.
+    """
     dx, dy, dth = delta
     rot = abs(dth)
     trans = math.hypot(dx, dy)
+    floor_xy = noise.quiet_floor_xy if quiet else noise.floor_xy
+    floor_theta = noise.quiet_floor_theta if quiet else noise.floor_theta
     return np.array(
         [
-            noise.trans_per_trans * abs(dx) + noise.trans_per_rot * rot + noise.floor_xy,
-            noise.trans_per_trans * abs(dy) + noise.trans_per_rot * rot + noise.floor_xy,
-            noise.rot_per_rot * rot + noise.rot_per_trans * trans + noise.floor_theta,
+            noise.trans_per_trans * abs(dx) + noise.trans_per_rot * rot + floor_xy,
+            noise.trans_per_trans * abs(dy) + noise.trans_per_rot * rot + floor_xy,
+            noise.rot_per_rot * rot + noise.rot_per_trans * trans + floor_theta,
         ]
     )
 
@@ -107,9 +122,10 @@ def move_particles(
     delta: tuple[float, float, float],
     noise: MotionNoise,
     rng: np.random.Generator,
+    quiet: bool = False,
 ) -> np.ndarray:
     """Particles (N, 3) after a body-frame motion ``delta`` with per-particle noise (new array)."""
-    sd = motion_sd(delta, noise)
+    sd = motion_sd(delta, noise, quiet)
     noisy = np.asarray(delta, dtype=float) + rng.standard_normal((len(particles), 3)) * sd
     return compose(particles, noisy)
 
@@ -123,9 +139,9 @@ def diffuse_particles(
     return out
 
 
-def motion_covariance(delta: tuple[float, float, float], noise: MotionNoise) -> np.ndarray:
+def motion_covariance(delta: tuple[float, float, float], noise: MotionNoise, quiet: bool = False) -> np.ndarray:
     """The 3x3 body-frame covariance of one step's motion noise (for the Gaussian refinement)."""
-    return np.diag(motion_sd(delta, noise) ** 2)
+    return np.diag(motion_sd(delta, noise, quiet) ** 2)
 
 
 #: Leg joint change per percept (rad) and gyro rate (deg/s) below which the body counts as still.

@@ -48,6 +48,7 @@ refinement, no recovery) and :meth:`LocalizerParams.flat_likelihood`
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -162,10 +163,17 @@ class LocalizerParams:
     dz_walk_moving: float = 0.02
     #: torso tilt from vertical beyond which the robot counts as fallen (no vision update)
     fallen_tilt: float = math.radians(45.0)
+    #: another robot seen this near (m) in the last ``contact_memory_s`` (s) may push the body
+    #: unseen by the odometry: the quiet motion floors (MotionNoise) need nobody that near
+    contact_distance_m: float = 1.5
+    contact_memory_s: float = 1.0
     #: what a fall moves the body by, unseen by the odometry (sd, m and rad): the estimate's
     #: uncertainty grows by it when a fall is detected, so confidence drops while the robot is down
     fall_xy_sd: float = 0.15
     fall_theta_sd: float = math.radians(10.0)
+    #: estimate the server's fixed calibration offset of the camera (refine.py); its prior is
+    #: the vision noise model's uniform offset, so a model without one estimates nothing
+    estimate_calibration: bool = True
     hypotheses: HypothesisSettings = HypothesisSettings()
     #: a particle mode this heavy that no hypothesis covers becomes one
     pf_birth_mass: float = 0.3
@@ -190,6 +198,9 @@ class LocalizerParams:
         base = dict(
             vision_noise=VisionNoiseModel.of(platform.measurement_model),
             likelihood=LikelihoodSettings(line_perceptor=platform.sees_lines),
+            # only a server that adds a calibration offset has one to estimate (the measurement
+            # model may widen its noise for robustness without the server adding any offset)
+            estimate_calibration=platform.vision.calibration_half_range_m > 0.0,
         )
         base.update(overrides)
         return cls(**base)
@@ -298,11 +309,23 @@ class Localizer:
         self._attitude = AttitudeFilter()
         self._body_joints = tuple(j for j in robot.joints if j not in (robot.pan_joint, robot.tilt_joint))
         self._hypotheses = HypothesisSet(self.params.hypotheses)
+        self._refine_alone = dataclasses.replace(self.params.refine, fade_gate=math.inf)
+        #: the camera's calibration offset (ex, ey), mean (2,) and covariance (2, 2), m, team frame:
+        #: the agent's, not the pose's, so it survives resets and moves from hypothesis to hypothesis
+        prior = self.params.vision_noise.calibration_variance
+        self._calibration: tuple[np.ndarray, np.ndarray] | None = (
+            (np.zeros(2), np.eye(2) * prior)
+            if self.params.estimate_calibration and self.params.estimator == "refined" and prior > 0.0
+            else None
+        )
         self._prev_odometry: Optional[tuple[float, float, float]] = None
         self._prev_joints: dict[str, float] = {}
         self._prev_time: Optional[float] = None
         self._play_mode: Optional[str] = None
         self._fallen = False
+        #: server time (s) a robot was last seen within contact_distance_m (None: never)
+        self._contact_seen_s: Optional[float] = None
+        self._contact = False
         self._estimate: Optional[PoseEstimate] = None
         #: statistics of the last vision update, for tests and diagnostics
         self.last_update: dict = {}
@@ -394,7 +417,9 @@ class Localizer:
         # the pose is in the team frame, so it also tells the field's halves apart: one hypothesis
         self._hypotheses.clear()
         cov = np.diag([xy_half_range**2 / 3.0] * 2 + [theta_half_range**2 / 3.0])
-        self._hypotheses.add(np.array([x, y, _wrap(theta)]), self._dz[0], self._dz[1], 0.0, cov)
+        self._hypotheses.add(
+            np.array([x, y, _wrap(theta)]), self._dz[0], self._dz[1], 0.0, cov, calibration=self._calibration
+        )
         self._bad_frames = 0
         self._reset_pending = False
         self._suspect = False
@@ -422,13 +447,15 @@ class Localizer:
         self._prev_time = now
         still = is_body_still(self._prev_joints, percept.joints_rad, percept.gyro_dps, self._body_joints)
         self._prev_joints = dict(percept.joints_rad)
+        self._contact = self._contact_possible(percept)
         dz_walk = p.dz_walk_still if still else p.dz_walk_moving
         dz_var = dz_walk**2 * dt
         if percept.odometry is not None and self._prev_odometry is not None:
             delta = odometry_delta(self._prev_odometry, percept.odometry)
+            quiet = still and delta == (0.0, 0.0, 0.0) and not self._contact
             self._apply_diffusion()
-            self._particles = move_particles(self._particles, delta, p.motion, self.rng)
-            self._hypotheses.predict(delta, motion_covariance(delta, p.motion), dz_var)
+            self._particles = move_particles(self._particles, delta, p.motion, self.rng, quiet)
+            self._hypotheses.predict(delta, motion_covariance(delta, p.motion, quiet), dz_var)
         elif dt > 0.0:
             rate_xy = p.motion.still_xy if still else p.motion.moving_xy
             rate_th = p.motion.still_theta if still else p.motion.moving_theta
@@ -440,6 +467,20 @@ class Localizer:
         self._prev_odometry = percept.odometry
         mean, var = self._dz
         self._dz = (mean, var + dz_var)
+
+    def _contact_possible(self, percept: Percept) -> bool:
+        """Whether another robot was seen within ``contact_distance_m`` in the last ``contact_memory_s``."""
+        p = self.params
+        if percept.vision is not None:
+            me = percept.agent
+            for player in percept.vision.players:
+                if player.unum == me.unum and player.team == me.team:
+                    continue  # its own arms and feet
+                if any(polar[0] < p.contact_distance_m for polar in player.parts.values()):
+                    self._contact_seen_s = percept.server_time_s
+                    break
+        seen = self._contact_seen_s
+        return seen is not None and percept.server_time_s - seen <= p.contact_memory_s
 
     def _apply_diffusion(self) -> None:
         """Move the particles by the random walk accumulated since the last vision frame."""
@@ -606,7 +647,9 @@ class Localizer:
         new[:, 2] = _wrap(new[:, 2])
         self._replace_lightest(new)
         if p.estimator == "refined":
-            self._hypotheses.add_from_poses(poses, likelihood.dz, self._dz[1] + 0.01**2, new_evidence)
+            self._hypotheses.add_from_poses(
+                poses, likelihood.dz, self._dz[1] + 0.01**2, new_evidence, calibration=self._calibration
+            )
         return count
 
     # --- estimate ----------------------------------------------------------------------------------
@@ -657,13 +700,16 @@ class Localizer:
             # a particle-filter mode nobody refines: a new hypothesis, a little behind the best
             start = hyps.best.evidence - p.hypotheses.birth_penalty if hyps.best is not None else 0.0
             cov = 2.0 * mode.cov + np.diag([0.02**2, 0.02**2, math.radians(0.5) ** 2])
-            hyps.add(mode.mean, dz, self._dz[1] + 0.01**2, start, cov)
-        hyps.update(likelihood, p.refine)
+            hyps.add(mode.mean, dz, self._dz[1] + 0.01**2, start, cov, calibration=self._calibration)
+        # unseen motion needs someone to cause it: fade the prior only with a robot near (refine.py)
+        hyps.update(likelihood, p.refine if self._contact else self._refine_alone)
         best = hyps.best
         if best is None:
             return
         # the running camera height follows the best hypothesis (it is used when none is left)
         self._dz = (float(best.track.mean[3]), float(best.track.cov[3, 3]))
+        if best.track.estimates_calibration:
+            self._calibration = (best.track.mean[4:6].copy(), best.track.cov[4:6, 4:6].copy())
         if self._mass_near(best.pose) < p.pf_support_mass:
             # the particles lost the best hypothesis (a resampling drift, a late kidnap detection):
             # draw some from its Gaussian so that the filter keeps following it
@@ -694,8 +740,10 @@ class Localizer:
             camera_height = self.robot.camera_height + self._dz[0]
             explained = self.last_update.get("explained", 0.0) if self._vision_frames else 0.0
             vision_frames = self._vision_frames
-        # the calibration offset is a constant bias no number of frames averages away
-        cov[:2, :2] += np.eye(2) * p.vision_noise.calibration_variance
+        if best is None or not best.track.estimates_calibration:
+            # the calibration offset is a constant bias no number of frames averages away (an
+            # estimated one is in the track's covariance already)
+            cov[:2, :2] += np.eye(2) * p.vision_noise.calibration_variance
         confidence = self._confidence(cov, p_right, explained)
         lost = self._reset_pending or (p.estimator == "refined" and best is None) or confidence < 0.1
         return PoseEstimate(
@@ -736,7 +784,12 @@ def bench_update_ms(
                       likelihood, weighting every particle, normalizing, the ESS),
          "vision_update_ms": all a vision frame costs the Localizer (the above, the
                       recovery checks, resampling, refining the hypotheses),
+         "update_ms_all_median", "vision_update_ms_all_median": the same over every call,
+                      time taken by other processes on the core included,
          "n_particles", "n_landmarks", "n_line_points"}
+
+    The ``repeats`` calls are timed in up to 10 blocks; the figure is the
+    lowest block median (timeit's rule: interference only adds time).
     """
     fld = field.in_team_frame("left")
     loc = Localizer(fld, "left", params=LocalizerParams(n_particles=n_particles), seed=seed)
@@ -762,11 +815,17 @@ def bench_update_ms(
         loc._observation_update(frame)
 
     out = {"n_particles": n_particles, "n_landmarks": frame.n_landmarks, "n_line_points": frame.n_line_points}
+    blocks = max(1, min(10, repeats // 30))
     for key, fn in (("update_ms", particle_update), ("vision_update_ms", vision_update)):
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
             fn()
             times.append(time.perf_counter() - t0)
-        out[key] = 1e3 * float(np.median(times))
+        # The lowest of the block medians, as timeit takes the lowest of its repeats: what the
+        # code costs when nothing else runs on the core (other processes only ever add time);
+        # the median over all calls, interference included, beside it.
+        block_medians = [float(np.median(b)) for b in np.array_split(np.asarray(times), blocks)]
+        out[key] = 1e3 * min(block_medians)
+        out[key + "_all_median"] = 1e3 * float(np.median(times))
     return out

@@ -2,8 +2,9 @@
 
 A particle filter's weighted mean is only as fine as its particle spacing
 (centimetres with 1000 particles over a pose space of metres and degrees).
-The refinement keeps one Gaussian hypothesis ``s = (x, y, theta, dz)`` with
-covariance ``P`` near the filter's mode and, for every vision frame, solves
+The refinement keeps one Gaussian hypothesis ``s = (x, y, theta, dz)`` -- or
+``(x, y, theta, dz, ex, ey)`` with the camera's calibration offset, below --
+with covariance ``P`` near the filter's mode and, for every vision frame, solves
 
     s* = argmin  (s - s_pred)^T P_pred^-1 (s - s_pred) + sum_i rho(r_i(s)^T S_i^-1 r_i(s))
 
@@ -20,12 +21,29 @@ walk when there is none), so a standing agent averages all its frames: this
 is the "few recent frames while static" optimization, solved recursively.
 This is the maximum a posteriori estimate of an iterated extended Kalman
 filter (Bell & Cathey 1993).
+
+The calibration offset
+----------------------
+rcssserver3d adds a fixed per-agent offset ``e`` (uniform +-5 mm per axis)
+to every object's position relative to the camera, in the field frame,
+before it computes the angles; the distance it reports is the one without
+``e``. A landmark at true body-frame position ``b`` with line-of-sight unit
+vector ``u`` (from the camera) is therefore seen at ``b + (I - u u^T) e_b``
+(``e_b`` the offset in the body frame: the angles move, the distance does
+not), while a line point, whose distance the server computes with ``e``,
+is seen at ``b + e_b``. The position is biased by up to 7 mm if ``e`` is
+ignored; because distances and angles disagree about it, ``e`` is
+observable, and a 6-state track estimates its ground components
+``(ex, ey)`` (team frame, metres; the vertical one is absorbed by ``dz``).
+It is a constant: no process noise, so it converges over the agent's
+lifetime (:class:`~services.localizer.particle_filter.Localizer` carries it
+from hypothesis to hypothesis).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -52,6 +70,13 @@ class RefineSettings:
     landmark_gate: float = 25.0
     line_gate: float = 16.0
     line_max_distance: float = 0.5
+    #: fading memory (see :meth:`PoseTrack._fade`): when the pose the frame gives on its own is
+    #: farther than ``fade_gate`` (squared Mahalanobis, 3 dof) from the prior's, the prior's
+    #: pose block is widened until it is not (by at most ``fade_max`` in variance): unseen
+    #: motion -- a push, a slip -- moves the body where the motion model did not expect it.
+    #: Infinity turns fading off.
+    fade_gate: float = 16.0
+    fade_max: float = 400.0
 
 
 @dataclass(frozen=True)
@@ -75,32 +100,42 @@ def _huber_weights(m: np.ndarray, k: float) -> np.ndarray:
 
 
 class PoseTrack:
-    """One Gaussian pose hypothesis ``(x, y, theta, dz)`` refined frame by frame.
+    """One Gaussian pose hypothesis ``(x, y, theta, dz[, ex, ey])`` refined frame by frame.
 
-    ``mean`` (4,) and ``cov`` (4, 4): metres and radians, team frame.
+    ``mean`` (4,) and ``cov`` (4, 4), or (6,) and (6, 6) to estimate the
+    calibration offset ``(ex, ey)`` too (module docstring): metres and
+    radians, team frame.
     """
 
     def __init__(self, mean: np.ndarray, cov: np.ndarray) -> None:
         self.mean = np.asarray(mean, dtype=float).copy()
         self.cov = np.asarray(cov, dtype=float).copy()
-        if self.mean.shape != (4,) or self.cov.shape != (4, 4):
+        n = len(self.mean)
+        if n not in (4, 6) or self.mean.shape != (n,) or self.cov.shape != (n, n):
             raise ValueError(
-                f"a pose track needs a (4,) mean and a (4, 4) covariance, got {self.mean.shape}, {self.cov.shape}"
+                "a pose track needs a (4,) mean and a (4, 4) covariance, or (6,) and (6, 6), "
+                f"got {self.mean.shape}, {self.cov.shape}"
             )
+
+    @property
+    def estimates_calibration(self) -> bool:
+        """Whether the state carries the calibration offset ``(ex, ey)``."""
+        return len(self.mean) == 6
 
     # --- prediction -----------------------------------------------------------------
     def predict(self, delta: tuple[float, float, float], body_cov: np.ndarray, dz_var: float = 0.0) -> None:
         """Move by the body-frame motion ``delta`` with body-frame noise covariance ``body_cov`` (3, 3)."""
-        x, y, th, _ = self.mean
+        x, y, th = self.mean[:3]
         c, s = math.cos(th), math.sin(th)
         dx, dy, dth = delta
         self.mean[0] = x + c * dx - s * dy
         self.mean[1] = y + s * dx + c * dy
         self.mean[2] = _wrap(th + dth)
-        f = np.eye(4)
+        n = len(self.mean)
+        f = np.eye(n)
         f[0, 2] = -s * dx - c * dy
         f[1, 2] = c * dx - s * dy
-        g = np.zeros((4, 3))
+        g = np.zeros((n, 3))
         g[:2, :2] = [[c, -s], [s, c]]
         g[2, 2] = 1.0
         self.cov = f @ self.cov @ f.T + g @ body_cov @ g.T
@@ -114,8 +149,13 @@ class PoseTrack:
     # --- residuals ----------------------------------------------------------------------
     @staticmethod
     def _landmark_terms(state: np.ndarray, frame: FrameObservations, chol_inv: np.ndarray):
-        """Whitened residuals (K, 3), Jacobians (K, 3, 4) and squared Mahalanobis distances (K,)."""
-        x, y, th, dz = state
+        """Whitened residuals (K, 3), Jacobians (K, 3, n) and squared Mahalanobis distances (K,).
+
+        With the calibration offset in the state the predicted point moves
+        by ``(I - u u^T) e_b`` (module docstring); its small dependence on
+        theta through ``e_b`` is left out of the Jacobian.
+        """
+        x, y, th, dz = state[:4]
         c, s = math.cos(th), math.sin(th)
         vx = frame.landmark_field[:, 0] - x
         vy = frame.landmark_field[:, 1] - y
@@ -129,7 +169,17 @@ class PoseTrack:
             )
         )
         k = len(e)
-        jac = np.zeros((k, 3, 4))
+        n = len(state)
+        jac = np.zeros((k, 3, n))
+        if n == 6:
+            # d(predicted point)/d(ex, ey): the offset rotated into the body frame, minus its part
+            # along the line of sight
+            sight = frame.landmark_body - frame.camera_position
+            sight /= np.linalg.norm(sight, axis=1, keepdims=True)
+            perp = np.eye(3)[None, :, :] - sight[:, :, None] * sight[:, None, :]
+            to_body = np.array([[c, s], [-s, c], [0.0, 0.0]])
+            jac[:, :, 4:6] = perp @ to_body
+            e += np.einsum("kij,j->ki", jac[:, :, 4:6], state[4:6])
         jac[:, 0, 0] = -c
         jac[:, 1, 0] = s
         jac[:, 0, 1] = -s
@@ -144,17 +194,19 @@ class PoseTrack:
     @staticmethod
     def _associate(state: np.ndarray, frame: FrameObservations, segments: np.ndarray, max_distance: float):
         """The painted line (index (P,)) nearest to each line point at ``state``; whether within ``max_distance``."""
-        x, y, th, _ = state
+        x, y, th = state[:3]
         c, s = math.cos(th), math.sin(th)
         p = frame.line_body
         f = np.column_stack((x + c * p[:, 0] - s * p[:, 1], y + s * p[:, 0] + c * p[:, 1]))
+        if len(state) == 6:
+            f -= state[4:6]  # the server shifted the seen point by the calibration offset
         dist, _ = point_segment_distance(f, segments)
         nearest = np.argmin(dist, axis=1)
         return nearest, dist[np.arange(len(f)), nearest] <= max_distance
 
     @staticmethod
     def _line_terms(state: np.ndarray, frame: FrameObservations, seg: np.ndarray):
-        """Whitened residuals (P, 2), Jacobians (P, 2, 4) and squared distances (P,) against segments ``seg`` (P, 4).
+        """Whitened residuals (P, 2), Jacobians (P, 2, n) and squared distances (P,) against segments ``seg`` (P, 4).
 
         The residual of a point is 2-D: its signed distance along the ground
         to the line through its segment (unit normal ``u``; smooth and linear
@@ -162,14 +214,19 @@ class PoseTrack:
         to the distance to an end past it) and its height above the ground;
         whitened with the Cholesky factor of their covariance, which the
         range error couples. The association chooses the segment, so a point
-        is never matched to a painted line beyond its ends.
+        is never matched to a painted line beyond its ends. With the
+        calibration offset in the state the seen point is moved back by it
+        (the server computed the point's distance with it too).
         """
-        x, y, th, dz = state
+        x, y, th, dz = state[:4]
+        n = len(state)
         c, s = math.cos(th), math.sin(th)
         p = frame.line_body
         fx = x + c * p[:, 0] - s * p[:, 1]
         fy = y + s * p[:, 0] + c * p[:, 1]
         f = np.column_stack((fx, fy))
+        if n == 6:
+            f = f - state[4:6]
         a = seg[:, :2]
         ab = seg[:, 2:] - a
         u = np.column_stack((-ab[:, 1], ab[:, 0]))
@@ -187,8 +244,13 @@ class PoseTrack:
         # whitening by the inverse Cholesky factor of [[va, vb], [vb, vz]]
         w1 = r_ground / sa
         w2 = (r_height - (vb / va) * r_ground) / cond
-        j_ground = np.column_stack((u[:, 0], u[:, 1], u[:, 0] * -(fy - y) + u[:, 1] * (fx - x), np.zeros(len(f))))
-        j_height = np.zeros((len(f), 4))
+        j_ground = np.zeros((len(f), n))
+        j_ground[:, 0] = u[:, 0]
+        j_ground[:, 1] = u[:, 1]
+        j_ground[:, 2] = u[:, 0] * -(fy - y) + u[:, 1] * (fx - x)
+        if n == 6:
+            j_ground[:, 4:6] = -u
+        j_height = np.zeros((len(f), n))
         j_height[:, 3] = 1.0
         jw1 = j_ground / sa[:, None]
         jw2 = (j_height - (vb / va)[:, None] * j_ground) / cond[:, None]
@@ -213,15 +275,20 @@ class PoseTrack:
         prior_info = np.linalg.inv(self.cov)
         lm_chol_inv = np.linalg.inv(np.linalg.cholesky(frame.landmark_cov)) if frame.n_landmarks else None
         segments = field_team.lines_array
-        admit_lm = None
+        if math.isfinite(settings.fade_gate) and self._fade(frame, field_team, settings):
+            prior_info = np.linalg.inv(self.cov)
+        lm_terms = line_terms = None
         if frame.n_landmarks:
-            r, jw, _ = self._landmark_terms(prior_mean, frame, lm_chol_inv)
-            admit_lm = _innovation_mahalanobis(r, jw, self.cov) <= settings.landmark_gate
-        lines = None
+            lm_terms = self._landmark_terms(prior_mean, frame, lm_chol_inv)[:2]
         if frame.n_line_points:
             nearest, usable = self._associate(prior_mean, frame, segments, settings.line_max_distance)
-            r, jw, _ = self._line_terms(prior_mean, frame, segments[nearest])
-            lines = (segments[nearest], usable & (_innovation_mahalanobis(r, jw, self.cov) <= settings.line_gate))
+            line_terms = self._line_terms(prior_mean, frame, segments[nearest])[:2]
+        admit_lm = None
+        if lm_terms is not None:
+            admit_lm = _innovation_mahalanobis(*lm_terms, self.cov) <= settings.landmark_gate
+        lines = None
+        if line_terms is not None:
+            lines = (segments[nearest], usable & (_innovation_mahalanobis(*line_terms, self.cov) <= settings.line_gate))
         state = prior_mean.copy()
         iterations = 0
         for iterations in range(1, settings.max_iterations + 1):
@@ -246,8 +313,43 @@ class PoseTrack:
         n_obs, n_in, chi2 = stats
         return RefineResult(n_obs, n_in / n_obs if n_obs else 0.0, chi2, iterations)
 
+    def _fade(self, frame: FrameObservations, field_team: FieldModel, settings: RefineSettings) -> bool:
+        """Widen the prior's pose block when the frame alone puts the body far from it; whether it did.
+
+        The test is a generalized likelihood ratio for an unmodelled move:
+        the frame is solved with the prior's pose variances ``fade_max``
+        times wider (the frame's own pose ``s_f``, covariance ``P_f``), and
+        ``d2 = (s_f - s)^T (lam P + P_f)^-1 (s_f - s)`` over the pose
+        components. Above ``fade_gate`` at ``lam = 1`` the pose rows and
+        columns of ``P`` are scaled by ``sqrt(lam)`` (variances by ``lam``,
+        correlations kept), ``lam`` growing fourfold until ``d2`` is within
+        the gate or ``lam`` reaches ``fade_max``. A still prior that the
+        frame agrees with costs one extra solve and changes nothing.
+        """
+        scale = np.ones(len(self.mean))
+        scale[:3] = math.sqrt(settings.fade_max)
+        alone = PoseTrack(self.mean, self.cov * np.outer(scale, scale))
+        result = alone.update(frame, field_team, replace(settings, fade_gate=math.inf))
+        if result.n_observations < 3:
+            return False
+        d = alone.mean[:3] - self.mean[:3]
+        d[2] = _wrap(float(d[2]))
+        prior_pose, frame_pose = self.cov[:3, :3], alone.cov[:3, :3]
+
+        def d2(lam: float) -> float:
+            return float(d @ np.linalg.solve(lam * prior_pose + frame_pose, d))
+
+        lam = 1.0
+        while d2(lam) > settings.fade_gate and lam < settings.fade_max:
+            lam = min(4.0 * lam, settings.fade_max)
+        if lam == 1.0:
+            return False
+        scale[:3] = math.sqrt(lam)
+        self.cov = self.cov * np.outer(scale, scale)
+        return True
+
     def _normal_equations(self, state, prior_mean, prior_info, frame, lm_chol_inv, lines, admit_lm, settings):
-        """Gauss-Newton Hessian (4, 4), gradient (4,) and (observations, inliers, chi2) at ``state``.
+        """Gauss-Newton Hessian (n, n), gradient (n,) and (observations, inliers, chi2) at ``state``.
 
         ``lines`` is (segments (P, 4), admitted (P,)) of the line points,
         ``admit_lm`` (K,) the admitted landmarks. Admitted observations get
@@ -281,6 +383,6 @@ class PoseTrack:
 
 
 def _innovation_mahalanobis(r: np.ndarray, jw: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """``r^T (I + J P J^T)^-1 r`` for whitened residuals (n, d) and Jacobians (n, d, 4)."""
+    """``r^T (I + J P J^T)^-1 r`` for whitened residuals (n, d) and Jacobians (n, d, state size)."""
     s = np.eye(r.shape[1]) + np.einsum("nil,lm,njm->nij", jw, cov, jw)
     return np.einsum("ni,ni->n", r, np.linalg.solve(s, r[..., None])[..., 0])

@@ -61,25 +61,31 @@ def simulate_vision(
     """The vision frame seen from ``pose`` (noise-free when ``rng`` is None).
 
     ``calibration`` (3,) is the per-agent offset in metres, in the team
-    frame, added to every relative position (zero when None).
+    frame, added to every relative position (zero when None), as
+    rcssserver3d does it: the angles of every object and the distances of
+    line points move with it, the distances of landmarks do not (the server
+    computes those before adding the offset).
     """
     x, y, th = pose
     position, rotation = camera_in_body(robot, pan, tilt, torso_height=robot.torso_height + dz)
     c, s = math.cos(th), math.sin(th)
     offset = np.zeros(3) if calibration is None else np.asarray(calibration, dtype=float)
 
-    def to_camera(points: np.ndarray) -> np.ndarray:
+    def to_camera(points: np.ndarray, offset_distance: bool = True) -> np.ndarray:
         # team frame -> body frame (the calibration offset shifts the relative position) -> camera polar
         d = points[..., :2] - (x, y)
         body = np.stack(
             (c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], points[..., 2]), axis=-1
         )
         body_offset = np.array([c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1], offset[2]])
-        return xyz_to_polar((body + body_offset - position) @ rotation)
+        polar = xyz_to_polar((body + body_offset - position) @ rotation)
+        if not offset_distance:
+            polar[..., 0] = np.linalg.norm(body - position, axis=-1)
+        return polar
 
     landmarks = []
     if with_landmarks:
-        polar = to_camera(field_team.landmark_xyz)
+        polar = to_camera(field_team.landmark_xyz, offset_distance=False)
         seen = _visible(polar)
         noisy = _noisy(polar[seen], rng)
         names = [n for n, v in zip(field_team.landmark_names, seen) if v]
