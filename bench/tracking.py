@@ -111,7 +111,8 @@ from services.simulator.vision import VisionParams, VisionSensor
 from services.simulator.world import World, WorldParams
 from services.tracker.ball import FiniteDifferenceBall
 from services.tracker.players import PlayerTrackerParams, player_ground_position
-from services.tracker.world_tracker import VisionNoise, WorldTracker, pose_arrays, project_polar
+from services.tracker.world_tracker import WorldTracker, pose_arrays, project_polar
+from shared.vision_model import VisionNoiseModel
 
 __all__ = ["run", "Run", "VelocityChange", "roll_out", "FiniteDifferencePlayers", "SCENARIOS", "FIGURES"]
 
@@ -207,7 +208,7 @@ class VelocityChange:
 
 
 def player_measurements(
-    percept: Percept, pose: tuple, own: tuple[str, int], params: PlayerTrackerParams, noise: VisionNoise
+    percept: Percept, pose: tuple, own: tuple[str, int], params: PlayerTrackerParams, noise: VisionNoiseModel
 ) -> dict[tuple[str, int], tuple[np.ndarray, np.ndarray]]:
     """Ground point (x, y) and 2x2 covariance of every robot in the percept's vision, but ``own``.
 
@@ -248,7 +249,7 @@ class FiniteDifferencePlayers:
     def __init__(self, agent: AgentId) -> None:
         self.own = (agent.team, agent.unum)
         self.params = PlayerTrackerParams()
-        self.noise = VisionNoise()
+        self.noise = VisionNoiseModel()
         self.tracks: dict[tuple[str, int], FiniteDifferenceBall] = {}
         self._cycle: Optional[int] = None
 

@@ -8,9 +8,19 @@ change of server settings is made once. Angles in the camera frame
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
-__all__ = ["VisionModel", "SIMSPARK_VISION", "MUJOCO_VISION", "MUJOCO_MEASUREMENT_MODEL"]
+import numpy as np
+
+__all__ = [
+    "VisionModel",
+    "VisionNoiseModel",
+    "SIMSPARK_VISION",
+    "SIMSPARK_VISION_NOISE",
+    "MUJOCO_VISION",
+    "MUJOCO_MEASUREMENT_MODEL",
+]
 
 
 @dataclass(frozen=True)
@@ -73,3 +83,59 @@ MUJOCO_VISION = VisionModel(
 MUJOCO_MEASUREMENT_MODEL = replace(
     MUJOCO_VISION, distance_sd_fraction=0.002, azimuth_sd_deg=0.1, elevation_sd_deg=0.1, calibration_half_range_m=0.01
 )
+
+
+@dataclass(frozen=True)
+class VisionNoiseModel:
+    """The per-observation noise of a vision perceptor as a likelihood uses it (metres, radians).
+
+    ``distance_rel_sd`` is the relative distance sd (0.0965 % -> 0.000965),
+    ``distance_abs_sd`` an absolute one (0 for SimSpark; the localizer's flat
+    baseline uses it), ``calibration_half_range`` the half width ``a`` of the
+    uniform calibration offset per axis (a bias: a filter that cannot
+    estimate it enters it as its variance ``a^2 / 3``), ``distance_step`` /
+    ``angle_step`` the printing resolution (its uniform rounding has
+    variance ``step^2 / 12``). The localizer and the tracker both use it.
+    """
+
+    distance_rel_sd: float = SIMSPARK_VISION.distance_sd_fraction
+    distance_abs_sd: float = 0.0
+    azimuth_sd: float = math.radians(SIMSPARK_VISION.azimuth_sd_deg)
+    elevation_sd: float = math.radians(SIMSPARK_VISION.elevation_sd_deg)
+    calibration_half_range: float = SIMSPARK_VISION.calibration_half_range_m
+    distance_step: float = SIMSPARK_VISION.distance_resolution_m
+    angle_step: float = math.radians(SIMSPARK_VISION.angle_resolution_deg)
+
+    @classmethod
+    def of(cls, vision: VisionModel) -> "VisionNoiseModel":
+        """The noise model of a server's vision perceptor."""
+        return cls(
+            distance_rel_sd=vision.distance_sd_fraction,
+            azimuth_sd=math.radians(vision.azimuth_sd_deg),
+            elevation_sd=math.radians(vision.elevation_sd_deg),
+            calibration_half_range=vision.calibration_half_range_m,
+            distance_step=vision.distance_resolution_m,
+            angle_step=math.radians(vision.angle_resolution_deg),
+        )
+
+    def variances_at(self, distance: np.ndarray) -> np.ndarray:
+        """(..., 3) variances of (d, az, el) for observations at ``distance`` (...,) metres."""
+        d = np.asarray(distance, dtype=float)
+        var = np.empty(d.shape + (3,))
+        var[..., 0] = (self.distance_rel_sd * d) ** 2 + self.distance_abs_sd**2 + self.distance_step**2 / 12.0
+        var[..., 1] = self.azimuth_sd**2 + self.angle_step**2 / 12.0
+        var[..., 2] = self.elevation_sd**2 + self.angle_step**2 / 12.0
+        return var
+
+    def polar_variances(self, polar: np.ndarray) -> np.ndarray:
+        """(n, 3) polar observations -> (n, 3) variances of (d, az, el)."""
+        return self.variances_at(np.asarray(polar, dtype=float)[..., 0])
+
+    @property
+    def calibration_variance(self) -> float:
+        """Variance per axis of the uniform calibration offset, ``a^2 / 3`` (m^2)."""
+        return self.calibration_half_range**2 / 3.0
+
+
+#: rcssserver3d 0.7.x with its default noise, as a likelihood's noise model
+SIMSPARK_VISION_NOISE = VisionNoiseModel.of(SIMSPARK_VISION)

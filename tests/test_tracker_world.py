@@ -10,19 +10,19 @@ import pytest
 from shared.field import SIMSPARK_FIELD
 from shared.geometry import body_to_camera, camera_from_joints
 from shared.robots import NAO
+from shared.vision_model import VisionNoiseModel
 from shared.schemas import AgentId, Percept, PlayerSeen, Pose, Vision, WorldModel, decode
 from services.tracker.ball import BallModel, FiniteDifferenceBall
 from services.tracker.prediction import predict_ball
 from services.tracker.world_tracker import (
     TrackerInputError,
-    VisionNoise,
     WorldTracker,
     pose_arrays,
     project_polar,
 )
 
 ME = AgentId(team="Apollo3D", unum=1, side="left")
-NOISE = VisionNoise()
+NOISE = VisionNoiseModel()
 STANDING = ({}, (0.0, 0.0, 9.81))  # joints, accelerometer
 LOOKING_AROUND = ({"hj1": 0.4, "hj2": -0.3}, (0.0, 0.0, 9.81))
 
@@ -37,9 +37,9 @@ def observe(points, pose, joints, acc, rng: np.random.Generator | None = None) -
     polar = body_to_camera(body, cam_pos, cam_rot)
     if rng is None:
         return polar
-    polar[:, 0] *= 1.0 + rng.normal(0.0, NOISE.distance_sd_fraction, len(polar))
-    polar[:, 1] += rng.normal(0.0, NOISE.azimuth_sd_rad, len(polar))
-    polar[:, 2] += rng.normal(0.0, NOISE.elevation_sd_rad, len(polar))
+    polar[:, 0] *= 1.0 + rng.normal(0.0, NOISE.distance_rel_sd, len(polar))
+    polar[:, 1] += rng.normal(0.0, NOISE.azimuth_sd, len(polar))
+    polar[:, 2] += rng.normal(0.0, NOISE.elevation_sd, len(polar))
     polar[:, 0] = np.round(polar[:, 0], 2)
     polar[:, 1:] = np.radians(np.round(np.degrees(polar[:, 1:]), 2))
     return polar
@@ -83,7 +83,7 @@ def test_measurement_covariance_is_the_jacobian_propagation():
     v0 = np.concatenate((polar, pose))
     jac = np.array([(f(v0 + e) - f(v0 - e)) / 2e-6 for e in np.eye(6) * 1e-6]).T
     sigma = np.zeros((6, 6))
-    sigma[:3, :3] = np.diag(NOISE.polar_variances(np.array([polar[0]]))[0])
+    sigma[:3, :3] = np.diag(NOISE.variances_at(np.array([polar[0]]))[0])
     sigma[3:, 3:] = pose_cov
     expected = jac @ sigma @ jac.T + np.eye(2) * NOISE.calibration_variance
     assert np.allclose(cov[0], expected, rtol=1e-5, atol=1e-12)

@@ -59,7 +59,7 @@ from typing import Sequence
 
 import numpy as np
 
-from shared.vision_model import SIMSPARK_VISION, VisionModel
+from shared.vision_model import SIMSPARK_VISION_NOISE, VisionNoiseModel
 from shared.field import FieldModel
 from shared.geometry import polar_to_xyz
 from shared.schemas import Vision
@@ -91,57 +91,6 @@ __all__ = [
 class ObservationError(ValueError):
     """A vision frame that cannot be a real observation (negative or non-finite values)."""
 
-
-@dataclass(frozen=True)
-class VisionNoiseModel:
-    """The per-observation noise of the vision perceptor (metres, radians).
-
-    ``distance_rel_sd`` is the relative distance sd (0.0965 % -> 0.000965),
-    ``distance_abs_sd`` an absolute one (0 for SimSpark; the flat baseline
-    uses it), ``calibration_half_range`` the half width ``a`` of the uniform
-    calibration offset per axis, ``distance_step`` / ``angle_step`` the
-    printing resolution (its uniform rounding has variance ``step^2 / 12``).
-    """
-
-    distance_rel_sd: float = SIMSPARK_VISION.distance_sd_fraction
-    distance_abs_sd: float = 0.0
-    azimuth_sd: float = math.radians(SIMSPARK_VISION.azimuth_sd_deg)
-    elevation_sd: float = math.radians(SIMSPARK_VISION.elevation_sd_deg)
-    calibration_half_range: float = SIMSPARK_VISION.calibration_half_range_m
-    distance_step: float = SIMSPARK_VISION.distance_resolution_m
-    angle_step: float = math.radians(SIMSPARK_VISION.angle_resolution_deg)
-
-    @classmethod
-    def of(cls, vision: VisionModel) -> "VisionNoiseModel":
-        """The noise model of a server's vision perceptor (:mod:`shared.vision_model`)."""
-        return cls(
-            distance_rel_sd=vision.distance_sd_fraction,
-            azimuth_sd=math.radians(vision.azimuth_sd_deg),
-            elevation_sd=math.radians(vision.elevation_sd_deg),
-            calibration_half_range=vision.calibration_half_range_m,
-            distance_step=vision.distance_resolution_m,
-            angle_step=math.radians(vision.angle_resolution_deg),
-        )
-
-    def polar_variances(self, polar: np.ndarray) -> np.ndarray:
-        """(n, 3) polar observations -> (n, 3) variances of (d, az, el)."""
-        d = polar[:, 0]
-        var = np.empty_like(polar)
-        var[:, 0] = (
-            (self.distance_rel_sd * d) ** 2 + self.distance_abs_sd**2 + self.distance_step**2 / 12.0
-        )
-        var[:, 1] = self.azimuth_sd**2 + self.angle_step**2 / 12.0
-        var[:, 2] = self.elevation_sd**2 + self.angle_step**2 / 12.0
-        return var
-
-    @property
-    def calibration_variance(self) -> float:
-        """Variance per axis of the uniform calibration offset, ``a^2 / 3`` (m^2)."""
-        return self.calibration_half_range**2 / 3.0
-
-
-#: rcssserver3d 0.7.x with its default noise (the configured values, see the spec).
-SIMSPARK_VISION_NOISE = VisionNoiseModel()
 
 #: The "flat" baseline likelihood: sigma 0.2 m in distance, 0.2 rad in both angles.
 FLAT_VISION_NOISE = VisionNoiseModel(
@@ -204,6 +153,9 @@ class FrameObservations:
     camera_position: np.ndarray
     camera_rotation: np.ndarray
     ignored_landmarks: tuple[str, ...] = ()
+    #: the calibration offset's variance per axis (m^2) that ``landmark_cov`` and ``line_cov``
+    #: include as if it were independent noise; an estimator of the offset takes it out
+    calibration_variance: float = 0.0
 
     @property
     def n_landmarks(self) -> int:
@@ -280,6 +232,7 @@ def build_frame(
         camera_position=pos,
         camera_rotation=rot,
         ignored_landmarks=ignored,
+        calibration_variance=noise.calibration_variance,
     )
 
 

@@ -146,6 +146,12 @@ class PoseTrack:
         self.cov[:3, :3] += field_cov
         self.cov[3, 3] += dz_var
 
+    def _without_calibration(self, cov: np.ndarray, frame: FrameObservations) -> np.ndarray:
+        """Observation covariances (n, 3, 3) without the calibration offset when the state estimates it."""
+        if not self.estimates_calibration or frame.calibration_variance == 0.0:
+            return cov
+        return cov - frame.calibration_variance * np.eye(3)
+
     # --- residuals ----------------------------------------------------------------------
     @staticmethod
     def _landmark_terms(state: np.ndarray, frame: FrameObservations, chol_inv: np.ndarray):
@@ -204,8 +210,7 @@ class PoseTrack:
         nearest = np.argmin(dist, axis=1)
         return nearest, dist[np.arange(len(f)), nearest] <= max_distance
 
-    @staticmethod
-    def _line_terms(state: np.ndarray, frame: FrameObservations, seg: np.ndarray):
+    def _line_terms(self, state: np.ndarray, frame: FrameObservations, seg: np.ndarray):
         """Whitened residuals (P, 2), Jacobians (P, 2, n) and squared distances (P,) against segments ``seg`` (P, 4).
 
         The residual of a point is 2-D: its signed distance along the ground
@@ -235,7 +240,7 @@ class PoseTrack:
         r_height = p[:, 2] + dz
         # covariance of (u . f, z): rotate the body-frame covariance into the field frame
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        cov = rot @ frame.line_cov @ rot.T
+        cov = rot @ self._without_calibration(frame.line_cov, frame) @ rot.T
         va = np.einsum("pi,pij,pj->p", u, cov[:, :2, :2], u)
         vb = np.einsum("pi,pi->p", u, cov[:, :2, 2])
         vz = cov[:, 2, 2]
@@ -273,7 +278,10 @@ class PoseTrack:
         """
         prior_mean = self.mean.copy()
         prior_info = np.linalg.inv(self.cov)
-        lm_chol_inv = np.linalg.inv(np.linalg.cholesky(frame.landmark_cov)) if frame.n_landmarks else None
+        lm_chol_inv = (
+            np.linalg.inv(np.linalg.cholesky(self._without_calibration(frame.landmark_cov, frame)))
+            if frame.n_landmarks else None
+        )
         segments = field_team.lines_array
         if math.isfinite(settings.fade_gate) and self._fade(frame, field_team, settings):
             prior_info = np.linalg.inv(self.cov)

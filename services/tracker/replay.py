@@ -43,7 +43,8 @@ from services.localizer.replay import (
     server_setup,
 )
 from services.tracker.ball import TrackerInputError
-from services.tracker.world_tracker import TrackerParams, VisionNoise, WorldTracker
+from services.tracker.world_tracker import TrackerParams, WorldTracker
+from shared.vision_model import VisionNoiseModel
 
 __all__ = ["ReplayError", "replay_tracking", "main"]
 
@@ -60,7 +61,7 @@ def replay_tracking(path: str, server: str = "simspark") -> Iterator[dict]:
     field, parse = server_setup(server)
     platform = platform_of_server(server)
     params = default_params(server)
-    tracker_params = TrackerParams(vision=VisionNoise.of(platform.measurement_model))
+    tracker_params = TrackerParams(vision=VisionNoiseModel.of(platform.measurement_model))
     agents: dict[tuple[str, int], tuple[Localizer, WorldTracker]] = {}
     for record in read_records(path):
         agent = record.agent

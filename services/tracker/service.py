@@ -18,7 +18,8 @@ from shared.estimate_log import EstimateBatcher
 from shared.service import Service
 
 from services.tracker.ball import TrackerInputError
-from services.tracker.world_tracker import TrackerParams, VisionNoise, WorldTracker
+from services.tracker.world_tracker import TrackerParams, WorldTracker
+from shared.vision_model import VisionNoiseModel
 
 
 @dataclass
@@ -48,7 +49,7 @@ class TrackerService(Service):
         self.settings = settings
         self.platform = platform_by_name(settings.platform)
         self.field = self.platform.field_model(settings.field)
-        self._params = TrackerParams(vision=VisionNoise.of(self.platform.measurement_model))
+        self._params = TrackerParams(vision=VisionNoiseModel.of(self.platform.measurement_model))
         self._tracker: WorldTracker | None = None
         self._poses: ByCycle[Pose] = ByCycle()
         self._reports: list[TeamReport] = []

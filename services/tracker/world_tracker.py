@@ -26,7 +26,7 @@ Measurement covariance of ``p`` (2x2)::
     J_obs Sigma_obs J_obs^T + J_pose P_pose J_pose^T + sigma_cal^2 I
 
 ``Sigma_obs = diag(sd_d^2, sd_az^2, sd_el^2)`` is the server's vision
-noise (:class:`VisionNoise`), ``J_obs = Rz(theta)_2x2 (R ds/d(d, az, el))_xy``,
+noise (:class:`shared.vision_model.VisionNoiseModel`), ``J_obs = Rz(theta)_2x2 (R ds/d(d, az, el))_xy``,
 ``J_pose = [[1, 0, -(p_y - y)], [0, 1, p_x - x]]``: an error in the
 heading moves a far object sideways by its distance times the error.
 """
@@ -42,7 +42,7 @@ import numpy as np
 from shared.field import FieldModel
 from shared.attitude import AttitudeFilter
 from shared.geometry import body_to_field, camera_from_joints, camera_to_body
-from shared.vision_model import SIMSPARK_VISION, VisionModel
+from shared.vision_model import VisionNoiseModel
 from shared.robots import NAO, RobotModel
 from shared.schemas import AgentId, BallEstimate, Percept, Pose, WorldModel
 from services.tracker.ball import BallFilter, BallTracker, BallTrackerParams, TrackerInputError
@@ -50,61 +50,12 @@ from services.tracker.players import PlayerTrackerParams, PlayerTracks, player_g
 from services.tracker.prediction import BallPrediction, predict_ball
 
 __all__ = [
-    "VisionNoise",
     "TrackerParams",
     "WorldTracker",
     "project_polar",
     "pose_arrays",
     "TrackerInputError",
 ]
-
-
-@dataclass(frozen=True)
-class VisionNoise:
-    """The restricted vision perceptor's noise (SimSpark, see spec/simspark.md).
-
-    ``distance_sd_fraction``: sd of the distance over the distance
-    (0.0965 % of d). ``azimuth_sd_rad`` / ``elevation_sd_rad``: 0.1480 deg
-    and 0.1225 deg. ``calibration_half_range_m``: the fixed per-agent offset
-    U(-h, h) on each head-frame axis; it is a bias, entered as its variance
-    ``h^2 / 3`` because the tracker cannot know its value. The server prints
-    2 decimals: ``distance_resolution_m`` (0.01 m) and
-    ``angle_resolution_rad`` (0.01 deg) add ``step^2 / 12`` each.
-    """
-
-    distance_sd_fraction: float = SIMSPARK_VISION.distance_sd_fraction
-    azimuth_sd_rad: float = math.radians(SIMSPARK_VISION.azimuth_sd_deg)
-    elevation_sd_rad: float = math.radians(SIMSPARK_VISION.elevation_sd_deg)
-    calibration_half_range_m: float = SIMSPARK_VISION.calibration_half_range_m
-    distance_resolution_m: float = SIMSPARK_VISION.distance_resolution_m
-    angle_resolution_rad: float = math.radians(SIMSPARK_VISION.angle_resolution_deg)
-
-    @classmethod
-    def of(cls, vision: VisionModel) -> "VisionNoise":
-        """The noise of a server's vision perceptor (:mod:`shared.vision_model`)."""
-        return cls(
-            distance_sd_fraction=vision.distance_sd_fraction,
-            azimuth_sd_rad=math.radians(vision.azimuth_sd_deg),
-            elevation_sd_rad=math.radians(vision.elevation_sd_deg),
-            calibration_half_range_m=vision.calibration_half_range_m,
-            distance_resolution_m=vision.distance_resolution_m,
-            angle_resolution_rad=math.radians(vision.angle_resolution_deg),
-        )
-
-    def polar_variances(self, distance: np.ndarray) -> np.ndarray:
-        """(N, 3) variances of (d, az, el) for observations at ``distance`` (N,) metres."""
-        d = np.asarray(distance, dtype=float)
-        out = np.empty(d.shape + (3,))
-        out[..., 0] = (self.distance_sd_fraction * d) ** 2 + self.distance_resolution_m**2 / 12.0
-        angle_round = self.angle_resolution_rad**2 / 12.0
-        out[..., 1] = self.azimuth_sd_rad**2 + angle_round
-        out[..., 2] = self.elevation_sd_rad**2 + angle_round
-        return out
-
-    @property
-    def calibration_variance(self) -> float:
-        """Variance (m^2) of the per-agent offset on one axis: U(-h, h) has h^2 / 3."""
-        return self.calibration_half_range_m**2 / 3.0
 
 
 def pose_arrays(pose: Pose | tuple | list | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -139,7 +90,7 @@ def project_polar(
     camera_rotation: np.ndarray,
     pose: np.ndarray,
     pose_cov: np.ndarray,
-    noise: VisionNoise,
+    noise: VisionNoiseModel,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Polar camera observations (N, 3) -> field points (N, 3) and 2x2 covariances (N, 2, 2) of their x, y.
 
@@ -160,7 +111,7 @@ def project_polar(
     c, s = math.cos(theta), math.sin(theta)
     rot_field = np.array([[c, -s], [s, c]])
     j_obs = np.einsum("ij,jk,nkl->nil", rot_field, np.asarray(camera_rotation)[:2, :], ds)
-    var = noise.polar_variances(d)
+    var = noise.variances_at(d)
     cov = np.einsum("nik,nk,njk->nij", j_obs, var, j_obs)
     j_pose = np.zeros((len(polar), 2, 3))
     j_pose[:, 0, 0] = j_pose[:, 1, 1] = 1.0
@@ -177,7 +128,7 @@ class TrackerParams:
 
     ball: BallTrackerParams = field(default_factory=BallTrackerParams)
     players: PlayerTrackerParams = field(default_factory=PlayerTrackerParams)
-    vision: VisionNoise = field(default_factory=VisionNoise)
+    vision: VisionNoiseModel = field(default_factory=VisionNoiseModel)
 
 
 class WorldTracker:
