@@ -254,3 +254,29 @@ def test_a_body_nobody_can_push_averages_its_frames_longer():
     # the heading: the position variance also holds the calibration offset, the same for both
     assert est_alone.cov[2, 2] < 0.5 * est_crowded.cov[2, 2]
     assert errors(est_alone, truth)[0] < 0.005
+
+
+@pytest.mark.parametrize("penalty", [0.0, None])
+def test_a_lines_only_view_after_an_unseen_push_does_not_flip_to_the_mirror(penalty):
+    """Pushed 0.36 m while only lines are in view (facing a touch line): the sensor reset offers the
+    pushed pose, which the best moves to, and the mirror pose, which fits lines exactly as well. The
+    mirror must not take over; without the newborn's penalty it ties with the best (the control)."""
+    rng = np.random.default_rng(5)
+    truth = (1.0, -8.0, math.radians(-90.0))
+    params = LocalizerParams() if penalty is None else LocalizerParams(reset_birth_penalty=penalty)
+    loc = Localizer(FIELD, "left", params=params, seed=5)
+    loc.beam(*truth)
+    run_static(loc, truth, rng, frames=20)
+    pushed = (truth[0] + 0.3, truth[1] + 0.2, truth[2])
+    mirror = mirror_pose(np.array(pushed))
+    confidences_at_mirror = []
+    for k in range(12):
+        est = run_static(loc, pushed, rng, frames=1, start=60 + 3 * k)
+        assert loc.last_update["n_observations"] > 0 and not est.lost or k == 0
+        if math.hypot(est.x - mirror[0], est.y - mirror[1]) < 0.5:
+            confidences_at_mirror.append(est.confidence)
+    if penalty is None:
+        assert confidences_at_mirror == []
+        assert errors(est, pushed)[0] < 0.02 and est.confidence >= 0.5
+    else:
+        assert confidences_at_mirror  # the twins tie: the estimate may flip

@@ -173,6 +173,30 @@ class HypothesisSet:
         idx = cluster_poses(poses, s.cluster_xy, s.cluster_theta, s.max_hypotheses)
         return sum(self.add(poses[i], dz, dz_var, evidence, calibration=calibration) for i in idx)
 
+    def reseed(self, hypothesis: Hypothesis, poses: np.ndarray) -> bool:
+        """Move ``hypothesis`` to the nearest of ``poses`` (M, 3) within the cluster radius; whether it moved.
+
+        For a hypothesis that failed to explain a view a nearby sensor-reset
+        pose explains: the pose gets the birth covariance (its correlations
+        with the camera height and calibration dropped, their variances
+        kept), the evidence and the frame count stay.
+        """
+        s = self.settings
+        if len(poses) == 0:
+            return False
+        d_xy = np.hypot(poses[:, 0] - hypothesis.pose[0], poses[:, 1] - hypothesis.pose[1])
+        d_th = np.abs(_wrap(poses[:, 2] - hypothesis.pose[2]))
+        near = np.flatnonzero((d_xy < s.cluster_xy) & (d_th < s.cluster_theta))
+        if len(near) == 0:
+            return False
+        chosen = poses[near[np.argmin(d_xy[near])]]
+        track = hypothesis.track
+        track.mean[:3] = chosen
+        cov = np.diag(np.diag(track.cov))
+        cov[:3, :3] = np.diag([s.birth_sd_xy**2, s.birth_sd_xy**2, s.birth_sd_theta**2])
+        track.cov = cov
+        return True
+
     # --- update -------------------------------------------------------------------------------
     def update(self, likelihood: FrameLikelihood, refine: RefineSettings) -> None:
         """Refine every hypothesis with the frame, add the frame's evidence, then merge, prune, sort.

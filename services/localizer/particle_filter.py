@@ -148,6 +148,11 @@ class LocalizerParams:
     doubt_gap: float = 3.0
     kidnap_frames: int = 2
     injection_fraction: float = 0.3
+    #: nats a hypothesis born from sensor resetting starts behind the best (unless the agent
+    #: was kidnapped or may have been moved by the referee): a body does not jump in play, and a
+    #: lines-only view fits the mirror pose exactly as well as the true one, so a newborn must
+    #: earn its lead over the best's history instead of inheriting it
+    reset_birth_penalty: float = 8.0
     reset_uniform_fraction: float = 0.1
     reset_jitter_xy: float = 0.08
     reset_jitter_theta: float = math.radians(1.0)
@@ -554,15 +559,19 @@ class Localizer:
                     self._hypotheses.clear()
                     self._bad_frames = 0
                 share = 1.0 - p.reset_uniform_fraction if kidnapped else p.injection_fraction
-                # new hypotheses compete on this frame's evidence from where the best stood
-                start = 0.0 if best is None or kidnapped else best.evidence
+                # new hypotheses compete on this frame's evidence from where the best stood (minus
+                # the penalty for a jump, unless the referee may have moved the body)
+                if best is None or kidnapped:
+                    start = 0.0
+                else:
+                    start = best.evidence - (0.0 if self._suspect else p.reset_birth_penalty)
                 injected = self._inject(likelihood, share, new_evidence=start)
             elif informative and explained < p.doubt_explained:
                 # not lost, but is there a pose that explains this view much better?
                 self._bad_frames = 0
                 poses, hyp_ll = pose_hypotheses(likelihood, p.reset)
                 if len(poses) and hyp_ll[0] > best_ll + p.doubt_gap:
-                    start = best.evidence if best is not None else 0.0
+                    start = best.evidence - p.reset_birth_penalty if best is not None else 0.0
                     injected = self._inject(likelihood, p.injection_fraction, start, (poses, hyp_ll))
             else:
                 self._bad_frames = 0
@@ -647,6 +656,12 @@ class Localizer:
         new[:, 2] = _wrap(new[:, 2])
         self._replace_lightest(new)
         if p.estimator == "refined":
+            best = self._hypotheses.best
+            if best is not None and new_evidence != 0.0:
+                # A reset pose the best covers would not be added (it "covers" it), yet the best
+                # did not explain the view: the body moved unseen (a push) and the best's refinement
+                # cannot reach so far. Move the best there, keeping its identity and evidence.
+                self._hypotheses.reseed(best, poses)
             self._hypotheses.add_from_poses(
                 poses, likelihood.dz, self._dz[1] + 0.01**2, new_evidence, calibration=self._calibration
             )
