@@ -9,6 +9,11 @@ Per percept (one server cycle, :meth:`Localizer.update`):
 1. Motion: every particle moves by the odometry difference with noise
    proportional to the motion (:mod:`~services.localizer.motion`), or
    diffuses when the server sends no odometry (tiny while the body is still).
+   The quiet floors apply when the odometry shows no motion, the legs are
+   still and no other robot was seen within ``contact_distance_m`` for
+   ``contact_memory_s``: nothing can move the body then. With a robot that
+   near, the refinement may fade its prior instead (a push the odometry does
+   not see, :meth:`~services.localizer.refine.PoseTrack.update`).
 2. Observation (when the percept carries vision): each particle's weight is
    multiplied by the frame's robust likelihood, compiled once per frame and
    evaluated for all particles at once
@@ -22,12 +27,17 @@ Per percept (one server cycle, :meth:`Localizer.update`):
    the same likelihood carried from frame to frame
    (:mod:`~services.localizer.refine`), born from the particle filter's
    modes and from sensor resetting; the estimate is the one with the most
-   evidence.
+   evidence. On SimSpark the hypotheses also estimate the server's fixed
+   calibration offset of the camera, which the Localizer carries from one
+   hypothesis to the next (``estimate_calibration``).
 5. Recovery: when the best hypothesis explains less than ``lost_explained``
    of the frame (what is seen, and what it expects to see but is not
    there), poses computed from the frame alone are injected as particles
    and hypotheses (:mod:`~services.localizer.sensor_reset`); two such frames
-   in a row count as a kidnap and reset the filter from the view. Below
+   in a row count as a kidnap and reset the filter from the view. A reset
+   pose near the best moves the best there (it was pushed); the others start
+   ``reset_birth_penalty`` nats behind it, so the mirror pose a lines-only
+   view fits just as well cannot take over. Below
    ``doubt_explained``, a search for a pose ``doubt_gap`` nats better does
    the same. Play-mode changes (the referee may have moved the agent) count
    as a bad frame; a fall widens the estimate by ``fall_xy_sd`` /
