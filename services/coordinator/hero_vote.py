@@ -38,14 +38,6 @@ Then::
 
 The vote goes to the cheapest candidate, ties to the lowest unum.
 
-A rolling ball (velocity ``v`` from the voter's tracker) is scored where
-each candidate meets it, not where it is: from ``b`` it is at ``b(t) = b +
-v (1 - exp(-k t)) / k`` after ``t`` s (``k = ball_decay_per_s``), and the
-candidate at ``A`` meets it at ``b(t)``, ``t`` the fixed point of ``t <-
-|b(t) - A| / walk_speed`` (``intercept_iterations`` steps from ``b``,
-capped at ``intercept_max_s``). After a kick the teammate near where the
-ball goes is then cheaper than the kicker walking after it.
-
 Weight
 ------
 The product of four confidences, each in (0, 1], clipped to
@@ -95,7 +87,6 @@ __all__ = [
     "Vote",
     "time_to_ball",
     "times_to_ball",
-    "intercepts",
     "hero_costs",
     "choose_vote",
     "quantize_weight",
@@ -140,17 +131,11 @@ class VoteParams:
     half_life_s: float = 0.5
     max_age_s: float = 1.2
     tie_tolerance: float = 1e-9
-    #: a rolling ball: its speed decay k (1/s, the server's) and the intercept's fixed-point steps
-    #: (0: score the ball where it is) and horizon
-    ball_decay_per_s: float = 1.05
-    intercept_iterations: int = 3
-    intercept_max_s: float = 4.0
 
     def __post_init__(self) -> None:
         for name in (
             "walk_speed_mps", "turn_speed_rps", "ball_half_life_s", "ball_sd_ref_m",
-            "report_half_life_s", "margin_scale_s", "half_life_s", "max_age_s", "ball_decay_per_s",
-            "intercept_max_s",
+            "report_half_life_s", "margin_scale_s", "half_life_s", "max_age_s",
         ):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
@@ -160,9 +145,6 @@ class VoteParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise VoteError(f"{name} must be >= 0, got {v}")
-        if isinstance(self.intercept_iterations, bool) or not isinstance(self.intercept_iterations, int) \
-                or self.intercept_iterations < 0:
-            raise VoteError(f"intercept_iterations must be an int >= 0, got {self.intercept_iterations!r}")
         if not 0.0 < self.min_weight <= self.max_weight < 1.0:
             raise VoteError(f"need 0 < min_weight <= max_weight < 1, got {self.min_weight}, {self.max_weight}")
 
@@ -227,15 +209,12 @@ class PlayerView:
 
 @dataclass(frozen=True)
 class BallView:
-    """The voter's ball: position (m), age (s), position sd (m; None when the tracker gave no covariance),
-    velocity (m/s; 0 = lying still)."""
+    """The voter's ball: position (m), age (s), position sd (m; None when the tracker gave no covariance)."""
 
     x: float
     y: float
     age_s: float = 0.0
     sd_m: float | None = None
-    vx: float = 0.0
-    vy: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.x) and math.isfinite(self.y)):
@@ -244,8 +223,6 @@ class BallView:
             raise VoteError(f"ball age must be >= 0 s, got {self.age_s}")
         if self.sd_m is not None and not (math.isfinite(self.sd_m) and self.sd_m >= 0.0):
             raise VoteError(f"ball sd must be >= 0 m, got {self.sd_m}")
-        if not (math.isfinite(self.vx) and math.isfinite(self.vy)):
-            raise VoteError(f"ball velocity must be finite, got ({self.vx}, {self.vy})")
 
     @classmethod
     def from_estimate(cls, ball: BallEstimate) -> "BallView":
@@ -253,7 +230,7 @@ class BallView:
         sd = None
         if len(ball.cov) >= 6:
             sd = math.sqrt(max((ball.cov[0] + ball.cov[5]) / 2.0, 0.0))
-        return cls(ball.x, ball.y, ball.age_s, sd, ball.vx, ball.vy)
+        return cls(ball.x, ball.y, ball.age_s, sd)
 
     @property
     def xy(self) -> tuple[float, float]:
@@ -356,21 +333,6 @@ def time_to_ball(
                                ball_xy, target_xy, params)[0])
 
 
-def intercepts(
-    xy: np.ndarray, ball: BallView, params: VoteParams | None = None
-) -> np.ndarray:
-    """(N, 2): where each player at ``xy`` (N, 2) meets the rolling ``ball`` (module docstring, "A rolling ball")."""
-    p = params or _DEFAULT
-    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-    b = np.array([ball.x, ball.y])
-    v = np.array([ball.vx, ball.vy])
-    point = np.tile(b, (len(xy), 1))
-    for _ in range(p.intercept_iterations):
-        t = np.minimum(np.hypot(*(point - xy).T) / p.walk_speed_mps, p.intercept_max_s)
-        point = b + v * (-np.expm1(-p.ball_decay_per_s * t) / p.ball_decay_per_s)[:, None]
-    return point
-
-
 def _ball_in_goalie_area(ball_xy: Sequence[float], field: FieldModel, margin: float) -> bool:
     bx, by = ball_xy
     return bx <= -field.half_length + field.penalty_depth + margin and abs(by) <= field.penalty_width / 2 + margin
@@ -392,16 +354,12 @@ def hero_costs(
     if not candidates:
         return {}
     target = (field.opponent_goal_x, 0.0) if target_xy is None else target_xy
-    xy = np.array([[c.x, c.y] for c in candidates])
-    theta = np.array([math.nan if c.theta is None else c.theta for c in candidates])
-    fallen = np.array([c.fallen for c in candidates])
-    if (ball.vx == 0.0 and ball.vy == 0.0) or p.intercept_iterations == 0:
-        times = times_to_ball(xy, theta, fallen, ball.xy, target, p)
-    else:
-        # Each candidate to where it meets the rolling ball.
-        meet = intercepts(xy, ball, p)
-        times = np.array([times_to_ball(xy[i], theta[i], fallen[i], meet[i], target, p)[0]
-                          for i in range(len(candidates))])
+    times = times_to_ball(
+        np.array([[c.x, c.y] for c in candidates]),
+        np.array([math.nan if c.theta is None else c.theta for c in candidates]),
+        np.array([c.fallen for c in candidates]),
+        ball.xy, target, p,
+    )
     goalie_may_play = _ball_in_goalie_area(ball.xy, field, p.goalie_area_margin_m)
     costs = {}
     for c, t in zip(candidates, times):

@@ -4,21 +4,17 @@
 
 * fallen: get up (``Action.get_up``), nothing else;
 * Hero: :func:`~services.coordinator.hero_behaviour.hero_action` -- meet
-  the ball where it will stop, choose the kick (a shot near the goal, toward
-  the goal when its lane is free, else a pass into space or to a teammate
-  the tracker knows, else past a duelling opponent; dribble when there is
-  none), get behind the ball on that line (round it when in front) and kick
-  as soon as it is in the kick window; in an opponent's set piece wait away
-  from the ball;
+  the ball where it will stop, get behind it on the line from the opponent
+  goal's centre (round it when in front), kick it toward the goal as soon as
+  it is in the kick window (dribble where an opponent blocks the kick's
+  lane); in an opponent's set piece wait away from the ball;
 * goalie: stays on its goal line ``goalie_line_offset_m`` out, at the
   tracker's predicted goal-line crossing ``cross_y`` when the ball is rolling
   toward the goal mouth (clamped to the posts), else at its formation slot;
   always facing the ball (it steps sideways, never turns its back);
 * the others: walk to their slot facing the ball, round the ball at
   ``avoid_ball_m`` (never through it, and out of the Hero's way: a player
-  inside that radius first steps straight away from the ball); the team's
-  nearest to a ball rolling away from it (the kicker, just after the kick)
-  follows the ball instead (:func:`~services.coordinator.hero_behaviour.follow_point`).
+  inside that radius first steps straight away from the ball).
 
 Before kick-off and after a goal the skeleton's beam logic runs unchanged.
 
@@ -64,7 +60,7 @@ import numpy as np
 from shared.field import FieldModel, wrap_angle
 from shared.schemas import Action, AgentId, BallEstimate, Percept, Pose, TeamReport, WorldModel
 from shared.team_message import Role, TeamMessage
-from services.coordinator.hero_behaviour import HeroParams, around_ball, follow_point, hero_action
+from services.coordinator.hero_behaviour import HeroParams, around_ball, hero_action
 from services.coordinator.formation import FormationKind, FormationParams, FormationSelector, make_formation
 from services.coordinator.hero_vote import (
     BallView,
@@ -224,13 +220,10 @@ def decide_action(
     ball = (ball_est.x, ball_est.y)
 
     if role == Role.HERO:
-        seen = [pl for pl in (world.players if world else []) if not pl.lost]
-        opponents = [(pl.x, pl.y) for pl in seen if not pl.teammate]
-        # Pass receivers; the goalie stays in its goal.
-        mates = [(pl.x, pl.y) for pl in seen if pl.teammate and pl.unum not in (agent.unum, 1)]
+        opponents = [(pl.x, pl.y) for pl in (world.players if world else []) if not pl.teammate and not pl.lost]
         opp_set_piece = _opponent_set_piece(percept.play_mode, agent.side)
         return hero_action(agent, cycle, field, pose, ball, (ball_est.vx, ball_est.vy), opponents, opp_set_piece,
-                           p.hero, b, mates)
+                           p.hero, b)
 
     face = math.atan2(ball[1] - pose.y, ball[0] - pose.x)
     if role == Role.GOALIE:
@@ -242,12 +235,6 @@ def decide_action(
         if target_xy is None:
             hx, hy, _ = kickoff_position(field, agent.unum, players)
             target_xy = (hx, hy)
-        mates = [(pl.x, pl.y) for pl in (world.players if world else [])
-                 if pl.teammate and not pl.lost and pl.unum not in (agent.unum, 1)]
-        # The team's nearest to a ball rolling away (the kicker, just after its kick) follows it.
-        follow = follow_point((pose.x, pose.y), ball, (ball_est.vx, ball_est.vy), mates, p.hero)
-        if follow is not None:
-            target_xy = field.clamp(*follow, margin=0.3)
         final = (float(target_xy[0]), float(target_xy[1]))
         waypoint = _way_to_slot((pose.x, pose.y), final, ball, p.avoid_ball_m)
         walk = walk_to(pose, waypoint[0], waypoint[1], face, b)
