@@ -344,7 +344,9 @@ async def test_a_killed_localizer_comes_back_warm_and_a_router_kill_restarts_no_
     # the coordinator kept the last pose and handed it to the new localizer
     assert loc.counters.get("warm_starts", 0) == 1
     coord = status[keys.agent_status("Apollo3D", 1, "coordinator")]
-    assert coord.counters.get("stale_estimate_cycles", 0) > 0
+    # it acted without waiting for the missing estimates: in a fast game the outage may cost only a
+    # cycle or two, whose late estimate is then the pose (stale_estimate_cycles) or the world
+    assert coord.counters.get("stale_estimates", 0) > 0
     assert coord.counters.get("actions_published", 0) > 0
     # the router came back on the same endpoint and no service was restarted for it
     assert faults["router_restarts"] == 1 and len(faults["router_gaps"]) == 1
