@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -160,6 +160,25 @@ class FrameObservations:
     @property
     def n_landmarks(self) -> int:
         return len(self.landmark_names)
+
+    # Frame-only quantities for an estimator of the calibration offset (refine.py), computed
+    # once per frame however many hypotheses and iterations use them.
+    @cached_property
+    def landmark_sight_perp(self) -> np.ndarray:
+        """(K, 3, 3) projections ``I - u u^T`` off each landmark's line of sight ``u`` (from the camera)."""
+        sight = self.landmark_body - self.camera_position
+        sight = sight / np.linalg.norm(sight, axis=1, keepdims=True)
+        return np.eye(3)[None, :, :] - sight[:, :, None] * sight[:, None, :]
+
+    @cached_property
+    def landmark_cov_without_calibration(self) -> np.ndarray:
+        """``landmark_cov`` less the calibration offset's variance (K, 3, 3)."""
+        return self.landmark_cov - self.calibration_variance * np.eye(3)
+
+    @cached_property
+    def line_cov_without_calibration(self) -> np.ndarray:
+        """``line_cov`` less the calibration offset's variance (P, 3, 3)."""
+        return self.line_cov - self.calibration_variance * np.eye(3)
 
     @property
     def n_line_points(self) -> int:

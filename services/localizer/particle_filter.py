@@ -575,14 +575,14 @@ class Localizer:
                     start = 0.0
                 else:
                     start = best.evidence - (0.0 if self._suspect else p.reset_birth_penalty)
-                injected = self._inject(likelihood, share, new_evidence=start)
+                injected = self._inject(likelihood, share, new_evidence=start, reseed_best=not kidnapped)
             elif informative and explained < p.doubt_explained:
                 # not lost, but is there a pose that explains this view much better?
                 self._bad_frames = 0
                 poses, hyp_ll = pose_hypotheses(likelihood, p.reset)
                 if len(poses) and hyp_ll[0] > best_ll + p.doubt_gap:
                     start = best.evidence - p.reset_birth_penalty if best is not None else 0.0
-                    injected = self._inject(likelihood, p.injection_fraction, start, (poses, hyp_ll))
+                    injected = self._inject(likelihood, p.injection_fraction, start, (poses, hyp_ll), reseed_best=True)
             else:
                 self._bad_frames = 0
             self._suspect = False
@@ -640,13 +640,15 @@ class Localizer:
         share: float,
         new_evidence: float,
         hypotheses: tuple[np.ndarray, np.ndarray] | None = None,
+        reseed_best: bool = False,
     ) -> int:
         """Sensor resetting: replace ``share`` of the particles by poses computed from the frame.
 
         ``hypotheses`` are the frame's poses and log-likelihoods when already
         computed. The distinct poses also become hypotheses, starting at
-        ``new_evidence``. Returns how many particles were replaced (0 when
-        the frame gives no pose).
+        ``new_evidence``; with ``reseed_best`` a pose the best covers moves
+        the best there (:meth:`HypothesisSet.reseed`). Returns how many
+        particles were replaced (0 when the frame gives no pose).
         """
         p = self.params
         if hypotheses is None:
@@ -667,7 +669,7 @@ class Localizer:
         self._replace_lightest(new)
         if p.estimator == "refined":
             best = self._hypotheses.best
-            if best is not None and new_evidence != 0.0:
+            if reseed_best and best is not None:
                 # A reset pose the best covers would not be added (it "covers" it), yet the best
                 # did not explain the view: the body moved unseen (a push) and the best's refinement
                 # cannot reach so far. Move the best there, keeping its identity and evidence.

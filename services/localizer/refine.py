@@ -146,12 +146,6 @@ class PoseTrack:
         self.cov[:3, :3] += field_cov
         self.cov[3, 3] += dz_var
 
-    def _without_calibration(self, cov: np.ndarray, frame: FrameObservations) -> np.ndarray:
-        """Observation covariances (n, 3, 3) without the calibration offset when the state estimates it."""
-        if not self.estimates_calibration or frame.calibration_variance == 0.0:
-            return cov
-        return cov - frame.calibration_variance * np.eye(3)
-
     # --- residuals ----------------------------------------------------------------------
     @staticmethod
     def _landmark_terms(state: np.ndarray, frame: FrameObservations, chol_inv: np.ndarray):
@@ -180,11 +174,8 @@ class PoseTrack:
         if n == 6:
             # d(predicted point)/d(ex, ey): the offset rotated into the body frame, minus its part
             # along the line of sight
-            sight = frame.landmark_body - frame.camera_position
-            sight /= np.linalg.norm(sight, axis=1, keepdims=True)
-            perp = np.eye(3)[None, :, :] - sight[:, :, None] * sight[:, None, :]
             to_body = np.array([[c, s], [-s, c], [0.0, 0.0]])
-            jac[:, :, 4:6] = perp @ to_body
+            jac[:, :, 4:6] = frame.landmark_sight_perp @ to_body
             e += np.einsum("kij,j->ki", jac[:, :, 4:6], state[4:6])
         jac[:, 0, 0] = -c
         jac[:, 1, 0] = s
@@ -240,7 +231,8 @@ class PoseTrack:
         r_height = p[:, 2] + dz
         # covariance of (u . f, z): rotate the body-frame covariance into the field frame
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        cov = rot @ self._without_calibration(frame.line_cov, frame) @ rot.T
+        line_cov = frame.line_cov_without_calibration if self.estimates_calibration else frame.line_cov
+        cov = rot @ line_cov @ rot.T
         va = np.einsum("pi,pij,pj->p", u, cov[:, :2, :2], u)
         vb = np.einsum("pi,pi->p", u, cov[:, :2, 2])
         vz = cov[:, 2, 2]
@@ -278,10 +270,8 @@ class PoseTrack:
         """
         prior_mean = self.mean.copy()
         prior_info = np.linalg.inv(self.cov)
-        lm_chol_inv = (
-            np.linalg.inv(np.linalg.cholesky(self._without_calibration(frame.landmark_cov, frame)))
-            if frame.n_landmarks else None
-        )
+        lm_cov = frame.landmark_cov_without_calibration if self.estimates_calibration else frame.landmark_cov
+        lm_chol_inv = np.linalg.inv(np.linalg.cholesky(lm_cov)) if frame.n_landmarks else None
         segments = field_team.lines_array
         if math.isfinite(settings.fade_gate) and self._fade(frame, field_team, settings):
             prior_info = np.linalg.inv(self.cov)
