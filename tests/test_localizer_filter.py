@@ -280,3 +280,16 @@ def test_a_lines_only_view_after_an_unseen_push_does_not_flip_to_the_mirror(pena
         assert errors(est, pushed)[0] < 0.02 and est.confidence >= 0.5
     else:
         assert confidences_at_mirror  # the twins tie: the estimate may flip
+
+
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: LocalizerParams(reset_birth_penalty=-1.0), "reset_birth_penalty"),
+        (lambda: LocalizerParams(contact_distance_m=float("nan")), "contact_distance_m"),
+        (lambda: LocalizerParams(contact_memory_s=-0.5), "contact_memory_s"),
+    ],
+)
+def test_bad_recovery_and_contact_settings_are_refused(make, match):
+    with pytest.raises(LocalizerError, match=match):
+        make()

@@ -103,3 +103,10 @@ def test_the_quiet_floor_replaces_the_floor_only_when_asked():
     assert quiet == pytest.approx([noise.quiet_floor_xy, noise.quiet_floor_xy, noise.quiet_floor_theta])
     assert noise.quiet_floor_xy < noise.floor_xy and noise.quiet_floor_theta < noise.floor_theta
     assert motion_sd((0.1, 0.0, 0.0), noise)[0] == pytest.approx(noise.floor_xy + 0.1 * noise.trans_per_trans)
+
+
+def test_bad_motion_noise_is_refused():
+    with pytest.raises(ValueError, match="quiet_floor_xy"):
+        MotionNoise(quiet_floor_xy=-0.001)
+    with pytest.raises(ValueError, match="trans_per_trans"):
+        MotionNoise(trans_per_trans=float("inf"))

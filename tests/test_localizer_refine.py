@@ -170,3 +170,11 @@ def test_fading_lets_the_track_follow_a_move_its_motion_model_did_not_expect():
         stiff.update(frame, FIELD, no_fading)
     assert math.hypot(*(fading.mean[:2] - pushed[:2])) < 0.005
     assert math.hypot(*(stiff.mean[:2] - pushed[:2])) > 0.01
+
+
+def test_bad_fading_settings_are_refused():
+    with pytest.raises(ValueError, match="fade_gate"):
+        RefineSettings(fade_gate=0.0)
+    with pytest.raises(ValueError, match="fade_max"):
+        RefineSettings(fade_max=0.5)
+    assert RefineSettings(fade_gate=math.inf).fade_gate == math.inf  # fading off

@@ -72,6 +72,11 @@ class MotionNoise:
     moving_xy: float = 0.30
     moving_theta: float = math.radians(30.0)
 
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"MotionNoise.{name} must be a finite number >= 0, got {value}")
+
 
 def odometry_delta(
     previous: tuple[float, float, float], current: tuple[float, float, float]

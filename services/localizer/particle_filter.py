@@ -206,6 +206,10 @@ class LocalizerParams:
             raise LocalizerError(f"estimator must be 'refined', 'mode' or 'mean', got {self.estimator!r}")
         if not 0.0 < self.resample_threshold <= 1.0:
             raise LocalizerError(f"resample_threshold must be in (0, 1], got {self.resample_threshold}")
+        for name in ("reset_birth_penalty", "contact_distance_m", "contact_memory_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise LocalizerError(f"{name} must be a finite number >= 0, got {value}")
 
     @classmethod
     def for_platform(cls, platform: Platform, **overrides) -> "LocalizerParams":

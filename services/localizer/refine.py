@@ -78,6 +78,12 @@ class RefineSettings:
     fade_gate: float = 16.0
     fade_max: float = 400.0
 
+    def __post_init__(self) -> None:
+        if not self.fade_gate > 0.0:  # infinity is allowed: no fading
+            raise ValueError(f"RefineSettings.fade_gate must be > 0, got {self.fade_gate}")
+        if not (math.isfinite(self.fade_max) and self.fade_max >= 1.0):
+            raise ValueError(f"RefineSettings.fade_max must be a finite number >= 1, got {self.fade_max}")
+
 
 @dataclass(frozen=True)
 class RefineResult:
