@@ -33,9 +33,12 @@ one does when it
 3. *closes on* the ball within ``approach_m`` (2 m): faster than
    ``min_speed_mps`` (0.15 m/s) with its velocity pointing at the ball, at
    the approach point ``approach_point_m`` (0.3 m) behind it on the line
-   from the opponent goal's centre, or at where the ball will stop
-   (``ball + v / k``, ``k = ball_decay_per_s`` = 1.05 /s, the server's) --
-   ``cos > min_cos`` = 0.7, ~45 degrees;
+   from the opponent goal's centre, at where the ball will stop
+   (``ball + v / k``, ``k = ball_decay_per_s`` = 1.05 /s, the server's), or
+   at where it meets the rolling ball (``b(t) = ball + v (1 - exp(-k t)) /
+   k`` at the fixed point of ``t = |b(t) - player| / walk_speed_mps``, 0.7
+   m/s: a player cutting off a ball that rolls past it walks neither at the
+   ball nor at its rest point) -- ``cos > min_cos`` = 0.7, ~45 degrees;
 4. is the side's standing player nearest the ball, within ``chase_m`` (6 m,
    a full kick's roll) and closing on it as in 3: the chase after a kick.
 
@@ -87,15 +90,24 @@ class HeroRule:
     kick_hold_s: float = 0.7
     ball_decay_per_s: float = 1.05
     near_ball_m: float = 1.0
+    #: the walking speed (the server's top speed) at which a player meets a rolling ball
+    walk_speed_mps: float = 0.7
+    intercept_iterations: int = 4
+    intercept_max_s: float = 4.0
 
     def __post_init__(self) -> None:
         for name in ("approach_m", "chase_m", "doorstep_m", "approach_point_m", "min_speed_mps", "contact_m",
-                     "kick_hold_s", "ball_decay_per_s", "near_ball_m"):
+                     "kick_hold_s", "ball_decay_per_s", "near_ball_m", "walk_speed_mps", "intercept_max_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
         if not -1.0 <= self.min_cos <= 1.0:
             raise ValueError(f"min_cos must be in [-1, 1], got {self.min_cos}")
+        if self.walk_speed_mps <= 0.0 or self.ball_decay_per_s <= 0.0:
+            raise ValueError("walk_speed_mps and ball_decay_per_s must be > 0")
+        if isinstance(self.intercept_iterations, bool) or not isinstance(self.intercept_iterations, int) \
+                or self.intercept_iterations < 0:
+            raise ValueError(f"intercept_iterations must be an int >= 0, got {self.intercept_iterations!r}")
 
 
 def _side_arrays(truth: GroundTruth, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -106,6 +118,22 @@ def _side_arrays(truth: GroundTruth, side: str) -> tuple[np.ndarray, np.ndarray,
     v = np.array([(a.vx, a.vy) for a in mine], dtype=float).reshape(-1, 2)
     fallen = np.array([a.fallen for a in mine], dtype=bool)
     return unums, xy, v, fallen
+
+
+def meeting_points(xy: np.ndarray, ball: np.ndarray, ball_v: np.ndarray, rule: HeroRule = HeroRule()) -> np.ndarray:
+    """(n, 2): where each player at ``xy`` (n, 2), walking at ``rule.walk_speed_mps``, meets the rolling ball.
+
+    The ball slows as ``dv/dt = -k v``: after ``t`` s it is at ``ball + v (1 -
+    exp(-k t)) / k``. ``t`` is found by ``intercept_iterations`` fixed-point
+    steps ``t <- |b(t) - xy| / walk_speed`` from the ball where it is, capped
+    at ``intercept_max_s``. A ball lying still meets everyone where it lies.
+    """
+    k = rule.ball_decay_per_s
+    point = np.tile(np.asarray(ball, dtype=float), (len(xy), 1))
+    for _ in range(rule.intercept_iterations):
+        t = np.minimum(np.hypot(*(point - xy).T) / rule.walk_speed_mps, rule.intercept_max_s)
+        point = ball + np.outer(-np.expm1(-k * t) / k, ball_v)
+    return point
 
 
 def _closing(xy: np.ndarray, v: np.ndarray, target: np.ndarray, rule: HeroRule) -> np.ndarray:
@@ -138,9 +166,10 @@ def acting_heroes(
     # The approach point: behind the ball on the line from the opponent goal's centre (left attacks +x).
     goal = np.array([1.0 if side == "left" else -1.0, 0.0]) * 1e3  # far along the attack: the direction only
     u = (goal - ball) / np.hypot(*(goal - ball))
-    rest = ball + np.array(truth.ball_velocity[:2], dtype=float) / max(rule.ball_decay_per_s, 1e-9)
+    ball_v = np.array(truth.ball_velocity[:2], dtype=float)
+    rest = ball + ball_v / rule.ball_decay_per_s
     closing = (_closing(xy, v, ball, rule) | _closing(xy, v, ball - rule.approach_point_m * u, rule)
-               | _closing(xy, v, rest, rule))
+               | _closing(xy, v, rest, rule) | _closing(xy, v, meeting_points(xy, ball, ball_v, rule), rule))
     standing = ~fallen
     touched = np.isin(unums, list(recent_touch))
     on_ball = (dist <= rule.contact_m) | (touched & (speed <= rule.min_speed_mps))

@@ -48,6 +48,35 @@ def test_walking_to_where_a_rolling_ball_will_stop_is_going_for_it():
     assert acting_heroes(still, "left") == []
 
 
+def test_cutting_off_a_ball_that_rolls_past_is_going_for_it():
+    # The ball rolls up the y axis at 2 m/s (rest point 1.9 m up); the player 0.5 m beside its line, 1 m up,
+    # steps across to meet it about 1 m up: 63 degrees off the ball and 61 degrees off its rest point.
+    rolling = GroundTruth(cycle=1, sim_time_s=0.02, game_time_s=0.0, play_mode="PlayOn", ball=(0.0, 0.0, 0.04),
+                          ball_velocity=(0.0, 2.0, 0.0), agents=[player(2, 0.5, 1.0, vx=-0.6)])
+    assert acting_heroes(rolling, "left") == [2]
+    assert acting_heroes(rolling, "left", HeroRule(intercept_iterations=0)) == []  # the control: without it
+
+
+def test_meeting_points_follow_the_ball_s_decay():
+    import numpy as np
+    from deploy.evaluation import meeting_points
+    xy = np.array([[1.2, 0.0], [0.0, 5.0], [0.0, -3.0]])
+    pts = meeting_points(xy, np.array([0.0, 0.0]), np.array([0.0, 2.0]))
+    rule = HeroRule()
+    for (x, y), (mx, my) in zip(xy, pts):
+        assert mx == pytest.approx(0.0)
+        t = min(((mx - x) ** 2 + (my - y) ** 2) ** 0.5 / rule.walk_speed_mps, rule.intercept_max_s)
+        # a fixed point, up to the iteration's convergence; the ball never passes its rest point
+        assert my == pytest.approx(2.0 * -np.expm1(-rule.ball_decay_per_s * t) / rule.ball_decay_per_s, abs=0.1)
+        assert 0.0 <= my < 2.0 / rule.ball_decay_per_s
+    still = meeting_points(xy, np.array([1.0, 1.0]), np.array([0.0, 0.0]))
+    assert np.allclose(still, [[1.0, 1.0]] * 3)
+    with pytest.raises(ValueError):
+        HeroRule(walk_speed_mps=0.0)
+    with pytest.raises(ValueError):
+        HeroRule(intercept_iterations=-1)
+
+
 def test_walking_past_away_slowly_or_far_is_not_acting_as_hero():
     t = truth([
         player(2, -2.0, 0.0, vy=0.3),  # across: cos 0

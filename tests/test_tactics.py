@@ -11,7 +11,9 @@ from shared.field import SIMSPARK_FIELD
 from shared.schemas import AgentId, BallEstimate, Percept, PlayerEstimate, Pose, TeamReport, WorldModel
 from shared.team_message import Role, TeamCodec, TeamMessage
 from services.coordinator.hero_vote import VoteParams
-from services.coordinator.tactics import Decision, Profile, TacticsParams, Tactician, decide_action, own_report
+from services.coordinator.tactics import (
+    Decision, Profile, TacticsParams, Tactician, decide_action, limit_closing, own_report,
+)
 from services.tracker.prediction import BallPrediction
 
 FIELD = SIMSPARK_FIELD
@@ -326,3 +328,36 @@ def test_intercept_point_is_the_ball_at_rest_and_the_rest_point_for_a_slow_walke
     assert 0.0 < near[0] < 2.0 / k
     with pytest.raises(ValueError):
         intercept_point((0.0, 0.0), (0.0, 0.0), (1.0, 0.0), 0.0)
+
+
+# --- contact avoidance --------------------------------------------------------------------------------
+def test_walking_at_a_robot_close_by_slows_to_a_safe_closing_speed_and_keeps_the_way_round():
+    me = agent()
+    p = pose(me, 0.0, 0.0, 0.5)
+    robot = (0.5, 0.0)  # centres 0.5 m apart: near contact
+    walk = (0.7 * math.cos(-0.5), 0.7 * math.sin(-0.5), 0.3)  # straight at it along field +x, and turning
+    limited = limit_closing(p, walk, [robot], P)
+    v = field_velocity(p, limited)
+    allowed = P.contact_floor_mps + P.contact_gain_per_s * (0.5 - P.contact_body_m)
+    assert v[0] == pytest.approx(allowed) and v[1] == pytest.approx(0.0, abs=1e-12)
+    assert limited[2] == 0.3  # the turn is kept
+    # two players of this code closing on each other stay below the server's 0.4 m/s fall threshold
+    assert 2 * P.contact_floor_mps < 0.4
+    # walking past it (across the line to it) is not slowed; far away nothing changes
+    across = (0.7 * math.cos(-0.5 + math.pi / 2), 0.7 * math.sin(-0.5 + math.pi / 2), 0.0)
+    assert np.allclose(limit_closing(p, across, [robot], P), across)
+    assert np.allclose(limit_closing(p, walk, [(3.0, 0.0)], P), walk)
+    away = (-walk[0], -walk[1], 0.0)
+    assert np.allclose(limit_closing(p, away, [robot], P), away)
+
+
+def test_the_hero_and_a_formation_player_slow_down_next_to_an_opponent():
+    me = agent(5)
+    opponent = PlayerEstimate("Opp", 3, False, 0.55, 0.0)
+    w = world(me, (6.0, 0.5), players=[opponent])
+    for role, slot in ((Role.HERO, None), (Role.MIDFIELDER, (4.0, 0.0))):
+        a = decide_action(me, FIELD, percept(me), pose(me, 0.0, 0.0, 0.0), w, role, slot)
+        free = decide_action(me, FIELD, percept(me), pose(me, 0.0, 0.0, 0.0), world(me, (6.0, 0.5)), role, slot)
+        assert a.kick is None and free.walk[0] > 0.3
+        allowed = P.contact_floor_mps + P.contact_gain_per_s * (0.55 - P.contact_body_m)
+        assert a.walk[0] <= allowed + 1e-9 < free.walk[0]

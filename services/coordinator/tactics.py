@@ -92,6 +92,7 @@ __all__ = [
     "decide_action",
     "Tactician",
     "own_report",
+    "limit_closing",
 ]
 
 
@@ -124,10 +125,17 @@ class TacticsParams:
     cycle_s: float = 0.02
     #: a said message reaches the teammates this many cycles later
     delivery_cycles: int = 1
+    #: contact avoidance (:func:`limit_closing`): within ``contact_avoid_m`` of another robot (centres) the
+    #: walk closes on it at most ``contact_floor_mps + contact_gain_per_s * (d - contact_body_m)``
+    contact_avoid_m: float = 1.1
+    contact_body_m: float = 0.35
+    contact_floor_mps: float = 0.16
+    contact_gain_per_s: float = 0.8
 
     def __post_init__(self) -> None:
         for name in ("avoid_ball_m", "arrive_m", "goalie_line_offset_m",
-                     "goalie_post_margin_m", "goalie_cross_slack_m", "max_report_age_s", "cycle_s"):
+                     "goalie_post_margin_m", "goalie_cross_slack_m", "max_report_age_s", "cycle_s",
+                     "contact_avoid_m", "contact_body_m", "contact_floor_mps", "contact_gain_per_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
@@ -163,6 +171,41 @@ def _look_at(pose: Pose, x: float, y: float, tilt: float) -> tuple[float, float]
 def _scan(t: float, p: BehaviourParams) -> tuple[float, float]:
     """The skeleton's slow sinusoidal head scan (keeps landmarks and the ball coming into view)."""
     return (p.scan_amplitude * math.sin(2 * math.pi * t / p.scan_period_s), -0.3)
+
+
+def limit_closing(
+    pose: Pose, walk: tuple[float, float, float], robots: Sequence[tuple[float, float]], p: TacticsParams
+) -> tuple[float, float, float]:
+    """``walk`` (body frame vx, vy m/s, omega rad/s) with its speed toward each near robot capped.
+
+    The embedded server (and a real one) may topple both players of a
+    contact closing faster than 0.4 m/s; two players of the same code capping
+    their own closing speed at ``contact_floor_mps`` near contact close
+    slower than that. For each robot at ``d < contact_avoid_m`` (nearest
+    first, team-frame positions) the walk's component toward it is cut to
+    ``min(max_speed, contact_floor_mps + contact_gain_per_s * max(d -
+    contact_body_m, 0))``; the component across it (walking round) and the
+    turn are kept.
+    """
+    vx, vy, omega = walk
+    if not robots or (vx == 0.0 and vy == 0.0):
+        return walk
+    c, s = math.cos(pose.theta), math.sin(pose.theta)
+    wx, wy = c * vx - s * vy, s * vx + c * vy  # the walk in the team frame
+    near = sorted((math.hypot(rx - pose.x, ry - pose.y), rx, ry) for rx, ry in robots)
+    for d, rx, ry in near:
+        if d >= p.contact_avoid_m:
+            break
+        if d < 1e-6:
+            continue
+        nx, ny = (rx - pose.x) / d, (ry - pose.y) / d
+        closing = wx * nx + wy * ny
+        allowed = min(p.behaviour.max_speed,
+                      p.contact_floor_mps + p.contact_gain_per_s * max(d - p.contact_body_m, 0.0))
+        if closing > allowed:
+            wx -= (closing - allowed) * nx
+            wy -= (closing - allowed) * ny
+    return (c * wx + s * wy, -s * wx + c * wy, omega)
 
 
 # --- the behaviour ---------------------------------------------------------------------------------
@@ -218,12 +261,18 @@ def decide_action(
     if ball_est is None or ball_est.age_s > b.ball_memory_s:
         return Action(agent, cycle, walk=(0.0, 0.0, 0.8), head=scan)
     ball = (ball_est.x, ball_est.y)
+    others = [pl for pl in (world.players if world else []) if not pl.lost and pl.age_s <= p.max_report_age_s
+              and not (pl.teammate and pl.unum == agent.unum)]
+    robots = [(pl.x, pl.y) for pl in others]
 
     if role == Role.HERO:
-        opponents = [(pl.x, pl.y) for pl in (world.players if world else []) if not pl.teammate and not pl.lost]
+        opponents = [(pl.x, pl.y) for pl in others if not pl.teammate]
         opp_set_piece = _opponent_set_piece(percept.play_mode, agent.side)
-        return hero_action(agent, cycle, field, pose, ball, (ball_est.vx, ball_est.vy), opponents, opp_set_piece,
-                           p.hero, b)
+        action = hero_action(agent, cycle, field, pose, ball, (ball_est.vx, ball_est.vy), opponents,
+                             opp_set_piece, p.hero, b)
+        if action.walk is not None and action.kick is None:
+            action = dataclasses.replace(action, walk=limit_closing(pose, action.walk, robots, p))
+        return action
 
     face = math.atan2(ball[1] - pose.y, ball[0] - pose.x)
     if role == Role.GOALIE:
@@ -241,7 +290,7 @@ def decide_action(
         head = scan
     if waypoint == final and math.hypot(final[0] - pose.x, final[1] - pose.y) < p.arrive_m:
         walk = (0.0, 0.0, walk[2])  # at the slot: only keep turning to the ball
-    return Action(agent, cycle, walk=walk, head=head)
+    return Action(agent, cycle, walk=limit_closing(pose, walk, robots, p), head=head)
 
 
 def _team_roles(roles: Sequence[int], players: int) -> list[int] | None:
