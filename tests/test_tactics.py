@@ -61,7 +61,7 @@ def test_fallen_players_get_up_whatever_their_role():
 
 def test_hero_behind_and_aligned_near_goal_kicks_toward_goal():
     me = agent()
-    ball = (10.5, 0.5)
+    ball = (11.5, 0.5)
     aim = math.atan2(-ball[1], FIELD.opponent_goal_x - ball[0])
     p = pose(me, ball[0] - 0.2 * math.cos(aim), ball[1] - 0.2 * math.sin(aim), aim)
     a = decide_action(me, FIELD, percept(me), p, world(me, ball), Role.HERO, None)
@@ -80,14 +80,39 @@ def test_hero_kicks_when_the_lane_is_free_and_dribbles_round_a_blocker():
     blocker = PlayerEstimate("Other", 9, False, 1.5, 0.2)
     a = decide_action(me, FIELD, percept(me), p, world(me, ball, [blocker]), Role.HERO, None)
     assert a.kick is None and a.walk[0] > 0.3 and abs(a.walk[1]) < 0.05
-    # Beside the lane or behind the ball it does not count; near the goal the Hero always shoots.
+    # Beside the lane or behind the ball it does not count; near the goal the Hero always shoots,
+    # at the corner away from an opponent on the line to the goal's centre.
     aside = PlayerEstimate("Other", 9, False, 1.5, 1.0)
     assert decide_action(me, FIELD, percept(me), p, world(me, ball, [aside]), Role.HERO, None).kick is not None
-    ball_near = (10.0, 0.0)
-    p_near = pose(me, 9.8, 0.0, 0.0)
-    blocker_near = PlayerEstimate("Other", 9, False, 11.0, 0.0)
+    ball_near = (11.5, 0.0)
+    p_near = pose(me, 11.3, 0.0, 0.0)
+    blocker_near = PlayerEstimate("Other", 9, False, 12.5, 0.05)
     a = decide_action(me, FIELD, percept(me), p_near, world(me, ball_near, [blocker_near]), Role.HERO, None)
+    assert a.kick is not None and a.kick[1] < -0.1  # the right corner: the blocker stands a little left
+
+
+def test_between_shooting_and_dribbling_range_the_hero_dribbles_on_toward_the_goal():
+    from services.coordinator.hero_behaviour import HeroParams
+    me = agent()
+    h = HeroParams()
+    x = FIELD.opponent_goal_x - (h.shoot_range_m + h.dribble_range_m) / 2  # no opponent anywhere
+    p = pose(me, x - 0.2, 0.0, 0.0)
+    a = decide_action(me, FIELD, percept(me), p, world(me, (x, 0.0)), Role.HERO, None)
+    assert a.kick is None and a.walk[0] > 0.3 and abs(a.walk[1]) < 0.05
+    far = FIELD.opponent_goal_x - h.dribble_range_m - 1.0
+    a = decide_action(me, FIELD, percept(me), pose(me, far - 0.2, 0.0, 0.0), world(me, (far, 0.0)), Role.HERO, None)
     assert a.kick is not None
+
+
+def test_the_shot_goes_to_the_corner_away_from_the_goalie():
+    from services.coordinator.hero_behaviour import shot_target
+    gx, corner = FIELD.opponent_goal_x, FIELD.goal_half_width - 0.3
+    ball = (gx - 3.0, 0.0)
+    assert shot_target(FIELD, ball, []) == (gx, 0.0)
+    assert shot_target(FIELD, ball, [(gx - 0.3, 0.4)]) == (gx, -corner)
+    assert shot_target(FIELD, ball, [(gx - 0.3, -0.4)]) == (gx, corner)
+    # an opponent behind the ball does not matter
+    assert shot_target(FIELD, ball, [(gx - 5.0, 0.0)]) == (gx, 0.0)
 
 
 def test_hero_in_front_of_the_ball_walks_round_it_not_through_it():

@@ -42,6 +42,18 @@ Dribble instead of kicking when an opponent stands in the kick's lane
 the goal is farther than ``shoot_range_m``: walk through the ball along
 the aim, steering back onto the aim line. In an opponent's set piece the
 Hero waits ``set_piece_distance_m`` behind the ball.
+
+The shot
+--------
+A full kick slows by ``k`` per metre rolled (``dv/dx = -k``): from 6 m/s it
+crosses the line at ``6 - k d`` m/s, about 2.9 m/s from 3 m and 0.2 m/s
+from 5.5 m, so a shot from far rolls into the goalie's hands. Between
+``shoot_range_m`` and ``dribble_range_m`` from the goal the Hero therefore
+dribbles on instead of kicking; within ``shoot_range_m`` it shoots at
+:func:`shot_target`: of the goal mouth's centre and its two inner corners
+(``shot_post_margin_m`` inside the posts), the point whose line from the
+ball passes farthest from every opponent ahead of the ball -- the corner
+away from the goalie.
 """
 
 from __future__ import annotations
@@ -56,7 +68,7 @@ from shared.field import FieldModel, wrap_angle
 from shared.schemas import Action, AgentId, Pose
 from services.coordinator.skeleton_behaviour import BehaviourParams, walk_to
 
-__all__ = ["HeroParams", "intercept_point", "lane_blocked", "around_ball", "hero_action"]
+__all__ = ["HeroParams", "intercept_point", "lane_blocked", "around_ball", "shot_target", "hero_action"]
 
 
 @dataclass(frozen=True)
@@ -76,8 +88,11 @@ class HeroParams:
     kick_speed_mps: float = 6.0
     kick_windup_s: float = 0.2
     kick_max_ball_speed_mps: float = 2.0
-    #: within this distance of the goal the Hero always shoots
-    shoot_range_m: float = 6.0
+    #: within this distance of the goal the Hero always shoots (at :func:`shot_target`)
+    shoot_range_m: float = 4.0
+    #: between shoot_range_m and this distance of the goal it dribbles on instead of kicking
+    dribble_range_m: float = 8.5
+    shot_post_margin_m: float = 0.3
     kick_lane_length_m: float = 3.0
     kick_lane_half_width_m: float = 0.5
     dribble_speed_mps: float = 0.6
@@ -160,6 +175,38 @@ def around_ball(
     return (float(w[0]), float(w[1]))
 
 
+def shot_target(
+    field: FieldModel, ball: tuple[float, float], opponents: Sequence[tuple[float, float]], margin_m: float = 0.3
+) -> tuple[float, float]:
+    """The point on the opponent goal line to shoot at from ``ball`` (module docstring, "The shot").
+
+    Candidates in order: the centre, the left and the right inner corner
+    (``margin_m`` inside the posts); each is scored by the smallest distance
+    (m) of an opponent ahead of the ball to the line ball -> candidate (no
+    opponent ahead: infinite); the best wins, ties to the earlier candidate.
+    """
+    gx = field.opponent_goal_x
+    corner = max(field.goal_half_width - margin_m, 0.0)
+    candidates = [(gx, 0.0), (gx, corner), (gx, -corner)]
+    if not opponents:
+        return candidates[0]
+    rel = np.asarray(opponents, dtype=float).reshape(-1, 2) - np.asarray(ball, dtype=float)
+    best, best_clear = candidates[0], -1.0
+    for tx, ty in candidates:
+        d = np.array([tx - ball[0], ty - ball[1]])
+        length = float(np.hypot(*d))
+        if length < 1e-9:
+            return (tx, ty)
+        u = d / length
+        along = rel @ u
+        across = np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0])
+        ahead = (along > 0.0) & (along < length + 0.5)
+        clear = float(across[ahead].min()) if np.any(ahead) else math.inf
+        if clear > best_clear:
+            best, best_clear = (tx, ty), clear
+    return best
+
+
 def _body(pose: Pose, x: float, y: float) -> tuple[float, float]:
     """(x, y) in the body frame of ``pose`` (forward, left)."""
     c, s = math.cos(pose.theta), math.sin(pose.theta)
@@ -180,6 +227,15 @@ def _close_in(pose: Pose, tx: float, ty: float, face: float, b: BehaviourParams,
     vx, vy = (speed * rx / dist, speed * ry / dist) if dist > 1e-6 else (0.0, 0.0)
     omega = max(-b.max_turn, min(b.max_turn, b.turn_gain * wrap_angle(face - pose.theta)))
     return vx, vy, omega
+
+
+def _target(
+    field: FieldModel, ball: tuple[float, float], opponents: Sequence[tuple[float, float]], p: HeroParams
+) -> tuple[float, float]:
+    """Where the Hero plays the ball from ``ball``: the shot target within shoot range, else the goal's centre."""
+    if math.hypot(field.opponent_goal_x - ball[0], ball[1]) <= p.shoot_range_m:
+        return shot_target(field, ball, opponents, p.shot_post_margin_m)
+    return (field.opponent_goal_x, 0.0)
 
 
 def hero_action(
@@ -209,18 +265,21 @@ def hero_action(
     # The kick: the ball as it will be when the foot meets it.
     speed = math.hypot(*ball_velocity)
     at_foot = _rolled(ball, ball_velocity, p.kick_windup_s, p.ball_decay_per_s)
-    aim_now = math.atan2(-at_foot[1], gx - at_foot[0])
+    target = _target(field, at_foot, opponents, p)
+    aim_now = math.atan2(target[1] - at_foot[1], target[0] - at_foot[0])
     rel_x, rel_y = _body(pose, *at_foot)
     kick_dir = wrap_angle(aim_now - pose.theta)
     in_window = p.kick_reach_min_m < rel_x < p.kick_reach_max_m and abs(rel_y) < p.kick_lateral_m
-    blocked = math.hypot(gx - at_foot[0], at_foot[1]) > p.shoot_range_m and lane_blocked(
-        at_foot, aim_now, opponents, p.kick_lane_length_m, p.kick_lane_half_width_m)
+    to_goal = math.hypot(gx - at_foot[0], at_foot[1])
+    blocked = to_goal > p.shoot_range_m and (to_goal < p.dribble_range_m or lane_blocked(
+        at_foot, aim_now, opponents, p.kick_lane_length_m, p.kick_lane_half_width_m))
     if in_window and abs(kick_dir) < p.kick_max_angle_rad and speed < p.kick_max_ball_speed_mps and not blocked:
         return Action(agent, cycle, kick=(p.kick_speed_mps, kick_dir), walk=(0.0, 0.0, 0.0), head=head)
 
     # Where to meet the ball, and the line from there to the goal.
     bx, by = intercept_point((pose.x, pose.y), ball, ball_velocity, b.max_speed, p)
-    aim = math.atan2(-by, gx - bx)
+    tx, ty = _target(field, (bx, by), opponents, p)
+    aim = math.atan2(ty - by, tx - bx)
     ux, uy = math.cos(aim), math.sin(aim)
     along = (pose.x - bx) * ux + (pose.y - by) * uy  # negative: behind the ball
     across = -(pose.x - bx) * uy + (pose.y - by) * ux
