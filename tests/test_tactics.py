@@ -12,7 +12,7 @@ from shared.schemas import AgentId, BallEstimate, Percept, PlayerEstimate, Pose,
 from shared.team_message import Role, TeamCodec, TeamMessage
 from services.coordinator.hero_vote import VoteParams
 from services.coordinator.tactics import (
-    Decision, Profile, TacticsParams, Tactician, decide_action, limit_closing, own_report,
+    Decision, Profile, TacticsParams, Tactician, decide_action, keep_off_ball, limit_closing, own_report,
 )
 from services.tracker.prediction import BallPrediction
 
@@ -386,3 +386,26 @@ def test_the_hero_and_a_formation_player_slow_down_next_to_an_opponent():
         assert a.kick is None and free.walk[0] > 0.3
         allowed = P.contact_floor_mps + P.contact_gain_per_s * (0.55 - P.contact_body_m)
         assert a.walk[0] <= allowed + 1e-9 < free.walk[0]
+
+
+def test_a_formation_player_near_the_ball_never_walks_toward_it_nor_where_it_will_stop():
+    me = agent(7)
+    p = pose(me, 0.0, 0.0, 0.0)
+    at_ball = (0.7, 0.0, 0.0)  # field +x, straight at a ball 2 m ahead
+    ball = (2.0, 0.0)
+    v = field_velocity(p, keep_off_ball(p, at_ball, ball, (0.0, 0.0), P))
+    assert np.allclose(v, 0.0)
+    diagonal = (0.5, 0.5, 0.2)
+    limited = keep_off_ball(p, diagonal, ball, (0.0, 0.0), P)
+    assert np.allclose(field_velocity(p, limited), [0.0, 0.5]) and limited[2] == 0.2
+    # a ball rolling at the player: backing away along its path (toward its rest point) is cut too
+    rolling = (3.0, 0.0)
+    back = (-0.7, 0.0, 0.0)
+    assert np.allclose(field_velocity(p, keep_off_ball(p, back, rolling, (-4.0, 0.0), P)), 0.0)
+    assert np.allclose(keep_off_ball(p, back, rolling, (0.0, 0.0), P), back)  # lying still: away is fine
+    # far from both, nothing changes
+    assert keep_off_ball(p, at_ball, (6.0, 0.0), (0.0, 0.0), P) == at_ball
+    # in decide_action: a midfielder whose slot lies beyond a ball 2 m ahead goes round, not at it
+    w = world(me, ball)
+    a = decide_action(me, FIELD, percept(me), p, w, Role.MIDFIELDER, (6.0, 0.0))
+    assert field_velocity(p, a.walk) @ np.array([1.0, 0.0]) <= 1e-9

@@ -14,7 +14,14 @@
   always facing the ball (it steps sideways, never turns its back);
 * the others: walk to their slot facing the ball, round the ball at
   ``avoid_ball_m`` (never through it, and out of the Hero's way: a player
-  inside that radius first steps straight away from the ball).
+  inside that radius first steps straight away from the ball); within
+  ``keep_off_ball_m`` of the ball or of where it will stop a formation
+  player never walks toward either (:func:`keep_off_ball`).
+
+Every walk, the Hero's and the others', closes on a robot within
+``contact_avoid_m`` no faster than :func:`limit_closing` allows: the server
+topples players that meet fast, and a fallen Hero next to the ball leaves
+the team without one for the 2 s it takes to get up.
 
 Before kick-off and after a goal the skeleton's beam logic runs unchanged.
 
@@ -93,6 +100,7 @@ __all__ = [
     "Tactician",
     "own_report",
     "limit_closing",
+    "keep_off_ball",
 ]
 
 
@@ -131,11 +139,13 @@ class TacticsParams:
     contact_body_m: float = 0.35
     contact_floor_mps: float = 0.16
     contact_gain_per_s: float = 0.8
+    #: a formation player this near the ball (or its rest point) never walks toward it (:func:`keep_off_ball`)
+    keep_off_ball_m: float = 2.6
 
     def __post_init__(self) -> None:
         for name in ("avoid_ball_m", "arrive_m", "goalie_line_offset_m",
                      "goalie_post_margin_m", "goalie_cross_slack_m", "max_report_age_s", "cycle_s",
-                     "contact_avoid_m", "contact_body_m", "contact_floor_mps", "contact_gain_per_s"):
+                     "contact_avoid_m", "contact_body_m", "contact_floor_mps", "contact_gain_per_s", "keep_off_ball_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
@@ -173,6 +183,28 @@ def _scan(t: float, p: BehaviourParams) -> tuple[float, float]:
     return (p.scan_amplitude * math.sin(2 * math.pi * t / p.scan_period_s), -0.3)
 
 
+def _cap_closing(
+    pose: Pose, walk: tuple[float, float, float], caps: Sequence[tuple[float, float, float]]
+) -> tuple[float, float, float]:
+    """``walk`` (body frame) with its team-frame component toward each point ``(x, y, allowed m/s)`` cut to
+    ``allowed``, in the order given; the component across each line and the turn are kept."""
+    vx, vy, omega = walk
+    if not caps or (vx == 0.0 and vy == 0.0):
+        return walk
+    c, s = math.cos(pose.theta), math.sin(pose.theta)
+    wx, wy = c * vx - s * vy, s * vx + c * vy  # the walk in the team frame
+    for tx, ty, allowed in caps:
+        d = math.hypot(tx - pose.x, ty - pose.y)
+        if d < 1e-6:
+            continue
+        nx, ny = (tx - pose.x) / d, (ty - pose.y) / d
+        closing = wx * nx + wy * ny
+        if closing > allowed:
+            wx -= (closing - allowed) * nx
+            wy -= (closing - allowed) * ny
+    return (c * wx + s * wy, -s * wx + c * wy, omega)
+
+
 def limit_closing(
     pose: Pose, walk: tuple[float, float, float], robots: Sequence[tuple[float, float]], p: TacticsParams
 ) -> tuple[float, float, float]:
@@ -187,25 +219,30 @@ def limit_closing(
     contact_body_m, 0))``; the component across it (walking round) and the
     turn are kept.
     """
-    vx, vy, omega = walk
-    if not robots or (vx == 0.0 and vy == 0.0):
-        return walk
-    c, s = math.cos(pose.theta), math.sin(pose.theta)
-    wx, wy = c * vx - s * vy, s * vx + c * vy  # the walk in the team frame
     near = sorted((math.hypot(rx - pose.x, ry - pose.y), rx, ry) for rx, ry in robots)
-    for d, rx, ry in near:
-        if d >= p.contact_avoid_m:
-            break
-        if d < 1e-6:
-            continue
-        nx, ny = (rx - pose.x) / d, (ry - pose.y) / d
-        closing = wx * nx + wy * ny
-        allowed = min(p.behaviour.max_speed,
-                      p.contact_floor_mps + p.contact_gain_per_s * max(d - p.contact_body_m, 0.0))
-        if closing > allowed:
-            wx -= (closing - allowed) * nx
-            wy -= (closing - allowed) * ny
-    return (c * wx + s * wy, -s * wx + c * wy, omega)
+    caps = [(rx, ry, min(p.behaviour.max_speed, p.contact_floor_mps + p.contact_gain_per_s
+                         * max(d - p.contact_body_m, 0.0)))
+            for d, rx, ry in near if d < p.contact_avoid_m]
+    return _cap_closing(pose, walk, caps)
+
+
+def keep_off_ball(
+    pose: Pose, walk: tuple[float, float, float], ball: tuple[float, float], ball_velocity: tuple[float, float],
+    p: TacticsParams,
+) -> tuple[float, float, float]:
+    """A formation player's ``walk`` without any component toward the ball or where it will stop.
+
+    Within ``keep_off_ball_m`` of the ball, or of its rest point ``ball + v / k``
+    (``k`` the ball's speed decay, :class:`~services.coordinator.hero_behaviour.HeroParams`),
+    the walk's component toward that point is removed: the ball is the
+    Hero's, and a player walking at it (to a slot beyond it, or backing away
+    along the path of a ball rolling at it) would be a second Hero.
+    """
+    k = p.hero.ball_decay_per_s
+    rest = (ball[0] + ball_velocity[0] / k, ball[1] + ball_velocity[1] / k)
+    caps = [(x, y, 0.0) for x, y in (ball, rest)
+            if math.hypot(x - pose.x, y - pose.y) < p.keep_off_ball_m]
+    return _cap_closing(pose, walk, caps)
 
 
 # --- the behaviour ---------------------------------------------------------------------------------
@@ -290,6 +327,8 @@ def decide_action(
         head = scan
     if waypoint == final and math.hypot(final[0] - pose.x, final[1] - pose.y) < p.arrive_m:
         walk = (0.0, 0.0, walk[2])  # at the slot: only keep turning to the ball
+    if role != Role.GOALIE:
+        walk = keep_off_ball(pose, walk, ball, (ball_est.vx, ball_est.vy), p)
     return Action(agent, cycle, walk=limit_closing(pose, walk, robots, p), head=head)
 
 
