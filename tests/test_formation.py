@@ -104,10 +104,11 @@ def test_field_slots_keep_clear_of_the_ball_except_where_an_edge_forbids():
                 t = formation_targets(kind, ball, field)
                 d = np.hypot(t[1:, 0] - ball[0], t[1:, 1] - ball[1])
                 assert d.min() >= PARAMS.ball_clearance_m - 1e-6, (kind, ball)
-    # Without the clearance the centre forward of the midfield formation stands next to a centred ball.
-    t = formation_targets(FormationKind.MIDFIELD, (0.0, 0.0), SIMSPARK_FIELD,
+    # Without the clearance the centre midfielder of the midfield formation stands on a ball at
+    # x = -7.5 m (its line: -0.25 L/2 + 0.5 x = x).
+    t = formation_targets(FormationKind.MIDFIELD, (-7.5, 0.0), SIMSPARK_FIELD,
                           params=dataclasses.replace(PARAMS, ball_clearance_m=0.0))
-    assert np.hypot(t[1:, 0], t[1:, 1]).min() < 1.0
+    assert np.hypot(t[1:, 0] + 7.5, t[1:, 1]).min() < 1.0
 
 
 def test_lines_scale_with_the_field():
@@ -123,6 +124,22 @@ def test_lines_scale_with_the_field():
         ys = f.targets[[i for i, r in enumerate(f.roles) if r == Role.MIDFIELDER], 1]
         assert ys.max() <= PARAMS.spread * field.half_width * (1 - PARAMS.ball_gain_y) + 1e-9
         assert ys.max() > 0.2 * field.half_width
+
+
+def test_forwards_wait_ahead_of_the_ball_where_a_kick_lands_but_not_on_the_goal_line():
+    kind = FormationKind.MIDFIELD
+    forwards = lambda f: f.targets[[i for i, r in enumerate(f.roles) if r == Role.FORWARD], 0]
+    # Ball at x = 3: the line alone would put them at 0.35 * 15 + 0.5 * 3 = 6.75 m; the lead makes it 8 m.
+    f = make_formation(kind, (3.0, -1.0), SIMSPARK_FIELD)
+    np.testing.assert_allclose(forwards(f), 3.0 + PARAMS.forward_lead_m)
+    # Near their goal the lead stops forward_goal_gap_m before the goal line (give or take the
+    # separation of the four forwards round the ball).
+    f = make_formation(FormationKind.ATTACK, (11.0, 0.0), SIMSPARK_FIELD)
+    np.testing.assert_allclose(forwards(f), SIMSPARK_FIELD.half_length - PARAMS.forward_goal_gap_m, atol=0.1)
+    # Without the lead they stand on their line.
+    no_lead = dataclasses.replace(PARAMS, forward_lead_m=0.0)
+    f = make_formation(kind, (3.0, -1.0), SIMSPARK_FIELD, params=no_lead)
+    np.testing.assert_allclose(forwards(f), PARAMS.shapes[kind].depths[2] * SIMSPARK_FIELD.half_length + 1.5)
 
 
 def test_team_size_comes_from_the_argument_not_only_the_field():

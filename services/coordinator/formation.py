@@ -43,7 +43,11 @@ Positions, for ball ``(bx, by)``::
 
 ``u_line`` is the line's depth (fraction of L/2), ``g_x`` how much the
 formation slides with the ball, ``s`` the lateral spread, ``g_y`` how much
-it shifts towards the ball's side. Then every field slot is clamped into the
+it shifts towards the ball's side. The forwards then stand at least
+``forward_lead_m`` ahead of the ball, ``x >= min(bx + forward_lead_m, L/2 -
+forward_goal_gap_m)``: a kick toward the goal (5.6 m at 6 m/s) lands near
+them, and the vote (time to where the ball stops) hands the ball on to the
+forward there instead of the kicker walking after it. Then every field slot is clamped into the
 field shrunk by ``edge_margin_m`` and pushed out of the own penalty area
 grown by ``area_clearance_m`` (to its front line): the area is the goalie's.
 Every field slot nearer the ball than ``ball_clearance_m`` (2.5 m) moves
@@ -127,11 +131,13 @@ class FormationShape:
 def _default_shapes() -> Mapping[FormationKind, FormationShape]:
     return MappingProxyType(
         {
-            # Ball in our third: four defenders deep, forwards waiting for the clearance.
-            FormationKind.DEFEND: FormationShape((0.45, 0.35, 0.20), (-0.75, -0.50, -0.20), 0.25),
-            FormationKind.MIDFIELD: FormationShape((0.35, 0.35, 0.30), (-0.55, -0.25, 0.05), 0.5),
+            # Ball in our third: four defenders deep, forwards at halfway waiting for the clearance.
+            FormationKind.DEFEND: FormationShape((0.45, 0.35, 0.20), (-0.75, -0.50, 0.0), 0.25),
+            # The forwards stand well up the field: a kick from midfield (5.6 m) lands at them, before the
+            # opponents' defence, and walking there after the kick would take 8 s.
+            FormationKind.MIDFIELD: FormationShape((0.35, 0.35, 0.30), (-0.55, -0.25, 0.35), 0.5),
             # Ball in their third: the lines push up, two defenders stay near halfway.
-            FormationKind.ATTACK: FormationShape((0.25, 0.35, 0.40), (-0.40, -0.05, 0.30), 0.5),
+            FormationKind.ATTACK: FormationShape((0.25, 0.35, 0.40), (-0.40, -0.05, 0.45), 0.5),
         }
     )
 
@@ -157,6 +163,10 @@ class FormationParams:
     area_clearance_m: float = 0.3
     #: a team of at least this many field players has a supporter slot
     supporter_from_field_players: int = 3
+    #: the forwards stand at least this far ahead of the ball (x, m), but not nearer the goal line than
+    #: forward_goal_gap_m
+    forward_lead_m: float = 5.0
+    forward_goal_gap_m: float = 2.0
     #: field slots keep this far from the ball (m): the ball is the Hero's (supporter: sqrt(2^2 + 1.5^2) = 2.5)
     ball_clearance_m: float = 2.5
     #: field slots are pushed apart to at least this distance (m) when clamping stacked them
@@ -178,6 +188,7 @@ class FormationParams:
         for name in (
             "supporter_back_m", "supporter_side_m", "goalie_advance_m",
             "goalie_post_margin_m", "edge_margin_m", "area_clearance_m", "min_separation_m", "ball_clearance_m",
+            "forward_lead_m", "forward_goal_gap_m",
         ):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
@@ -285,6 +296,11 @@ def formation_targets(
             (1.0 - p.ball_gain_y) * p.spread * hw * lateral + p.ball_gain_y * by,
         )
     )
+    # The forwards wait ahead of the ball, where a kick toward the goal lands (a 6 m/s kick rolls 5.6 m).
+    n_forwards = lines[2]
+    if n_forwards:
+        lead_x = min(bx + p.forward_lead_m, hl - p.forward_goal_gap_m)
+        line_xy[-n_forwards:, 0] = np.maximum(line_xy[-n_forwards:, 0], lead_x)
     side = math.copysign(1.0, by) if by != 0.0 else 0.0
     supporter_xy = np.tile([bx - p.supporter_back_m, by - side * p.supporter_side_m], (supporters, 1))
     field_xy = np.vstack((supporter_xy, line_xy)).reshape(-1, 2)

@@ -127,8 +127,9 @@ class VoteParams:
     min_weight: float = 0.02
     max_weight: float = 0.98
     #: tally: a vote's weight halves every half_life_s; older than max_age_s it is dropped
-    #: (1.2 s stays below the slot counter's 1.28 s wrap)
-    half_life_s: float = 0.5
+    #: (1.2 s stays below the slot counter's 1.28 s wrap). Eleven players speak in turn over 0.44 s, so
+    #: with 0.2 s the last few votes decide: the team follows a kick within ~0.1 s instead of ~0.25 s.
+    half_life_s: float = 0.2
     max_age_s: float = 1.2
     tie_tolerance: float = 1e-9
 
