@@ -409,3 +409,14 @@ def test_a_formation_player_near_the_ball_never_walks_toward_it_nor_where_it_wil
     w = world(me, ball)
     a = decide_action(me, FIELD, percept(me), p, w, Role.MIDFIELDER, (6.0, 0.0))
     assert field_velocity(p, a.walk) @ np.array([1.0, 0.0]) <= 1e-9
+
+
+def test_the_new_behaviour_settings_refuse_bad_values():
+    from services.coordinator.hero_behaviour import HeroParams
+    for name in ("contact_avoid_m", "contact_body_m", "contact_floor_mps", "contact_gain_per_s", "keep_off_ball_m"):
+        for bad in (-0.1, math.nan, math.inf):
+            with pytest.raises(ValueError, match=name):
+                TacticsParams(**{name: bad})
+    for name in ("dribble_range_m", "shot_post_margin_m", "shoot_range_m"):
+        with pytest.raises(ValueError, match=name):
+            HeroParams(**{name: math.nan})
