@@ -24,6 +24,7 @@ from services.coordinator.hero_vote import (
     hero_costs,
     nearest_hero,
     quantize_weight,
+    reference_ball,
     tally,
     tally_totals,
     time_to_ball,
@@ -241,6 +242,33 @@ def test_votes_from_reports_takes_the_latest_per_sender_and_ages_it():
     assert votes[1].age_s == pytest.approx(0.02 + 20 * 0.02)
     # A newer message without a vote withdraws the older vote.
     assert votes_from_reports([report(2, 100, 0.02, 5), report(2, 110, 0.02, None)], 120) == []
+
+
+def test_votes_cast_on_a_ball_since_kicked_elsewhere_count_less():
+    me = AgentId("A", 4)
+
+    def report(sender, cycle, hero, ball, seen=True):
+        return TeamReport(me, cycle, sender, 0.02, sees_ball=seen, ball=ball, vote_hero=hero, vote_weight=0.75)
+
+    # Before the kick, players 2, 3 and 5 voted for 9 with the ball at the centre; since then 6 and 7 saw it
+    # 1.2 m away (kicked) and voted for 10.
+    reports = [report(2, 100, 9, (0.0, 0.0)), report(3, 102, 9, (0.0, 0.0)), report(5, 104, 9, (0.05, 0.0)),
+               report(6, 106, 10, (1.0, 0.0)), report(7, 108, 10, (1.2, 0.0))]
+    assert reference_ball(reports, 110) == (1.2, 0.0)  # the youngest seen ball
+    plain = votes_from_reports(reports, 110)
+    assert tally(plain, P.half_life_s, P.max_age_s) == 9  # three older votes outweigh two new ones
+    moved = votes_from_reports(reports, 110, moved_ball_sd_m=P.moved_ball_sd_m)
+    w = {v.voter: v.weight for v in moved}
+    assert w[7] == pytest.approx(0.75)
+    assert w[6] == pytest.approx(0.75 * math.exp(-0.5 * 0.2**2 / P.moved_ball_sd_m**2))
+    assert w[2] == pytest.approx(0.75 * math.exp(-0.5 * 1.2**2 / P.moved_ball_sd_m**2))
+    assert tally(moved, P.half_life_s, P.max_age_s) == 10
+    # An unseen ball is the reference only when nobody sees it; a report without a ball is not discounted.
+    assert reference_ball([report(2, 100, 9, (0.0, 0.0)), report(3, 108, 9, (3.0, 0.0), seen=False)], 110) == (0.0, 0.0)
+    no_ball = [report(2, 100, 9, None), report(3, 108, 10, (3.0, 0.0))]
+    assert {v.voter: v.weight for v in votes_from_reports(no_ball, 110, moved_ball_sd_m=0.5)} == {2: 0.75, 3: 0.75}
+    with pytest.raises(VoteError, match="moved_ball_sd_m"):
+        votes_from_reports(reports, 110, moved_ball_sd_m=float("nan"))
 
 
 def test_views_from_the_schemas():

@@ -420,3 +420,7 @@ def test_the_new_behaviour_settings_refuse_bad_values():
     for name in ("dribble_range_m", "shot_post_margin_m", "shoot_range_m"):
         with pytest.raises(ValueError, match=name):
             HeroParams(**{name: math.nan})
+    from services.coordinator.hero_vote import VoteError, VoteParams
+    for bad in (-0.1, math.nan, math.inf):
+        with pytest.raises(VoteError, match="moved_ball_sd_m"):
+            VoteParams(moved_ball_sd_m=bad)

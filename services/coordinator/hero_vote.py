@@ -53,8 +53,14 @@ The product of four confidences, each in (0, 1], clipped to
 
 Tally
 -----
-Each voter's latest vote counts ``w * 2^(-age / half_life_s)`` for its
-hero; votes older than ``max_age_s`` do not count. The Hero is the unum
+Each voter's latest vote counts ``w * 2^(-age / half_life_s) * q_ball_moved``
+for its hero; votes older than ``max_age_s`` do not count. ``q_ball_moved =
+exp(-d^2 / (2 moved_ball_sd_m^2))``, ``d`` the distance from the ball in the
+vote's own message to the team's latest ball (:func:`reference_ball`: seen
+first, then youngest, then lowest sender, all from the same messages): a vote
+cast on a ball that has since been kicked elsewhere says little about who
+should take it now, and without the discount the team follows a kick only
+after about four new votes (0.15 s) have outweighed the old ones. The Hero is the unum
 with the largest total; totals within ``tie_tolerance`` of the best are
 ties, broken to the lowest unum. :func:`tally` sums in voter order, so the
 result (bit for bit) does not depend on the order of the votes.
@@ -93,6 +99,7 @@ __all__ = [
     "tally_totals",
     "tally",
     "votes_from_reports",
+    "reference_ball",
     "nearest_hero",
     "HeroElection",
     "GOALIE_UNUM",
@@ -131,6 +138,8 @@ class VoteParams:
     #: with 0.2 s the last few votes decide: the team follows a kick within ~0.1 s instead of ~0.25 s.
     half_life_s: float = 0.2
     max_age_s: float = 1.2
+    #: a vote cast on a ball this far from the team's latest one counts exp(-1/2) as much (0: no discount)
+    moved_ball_sd_m: float = 0.5
     tie_tolerance: float = 1e-9
 
     def __post_init__(self) -> None:
@@ -142,7 +151,7 @@ class VoteParams:
             if not (math.isfinite(v) and v > 0.0):
                 raise VoteError(f"{name} must be > 0, got {v}")
         for name in ("approach_m", "get_up_s", "unseen_ball_penalty_s", "hero_bonus_s",
-                     "goalie_area_margin_m", "tie_tolerance"):
+                     "goalie_area_margin_m", "tie_tolerance", "moved_ball_sd_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise VoteError(f"{name} must be >= 0, got {v}")
@@ -467,14 +476,29 @@ def tally(
     return min(h for h, t in totals.items() if t >= best - tie_tolerance)
 
 
-def votes_from_reports(reports: Iterable[TeamReport], now_cycle: int, cycle_s: float = 0.02) -> list[Vote]:
+def reference_ball(reports: Iterable[TeamReport], now_cycle: int, cycle_s: float = 0.02) -> tuple[float, float] | None:
+    """The ball every listener derives from the same ``reports``: seen first, then youngest, then lowest sender."""
+    with_ball = [r for r in reports if r.ball is not None]
+    if not with_ball:
+        return None
+    return min(with_ball, key=lambda r: (not r.sees_ball, r.age_s + (now_cycle - r.cycle) * cycle_s, r.sender)).ball
+
+
+def votes_from_reports(
+    reports: Iterable[TeamReport], now_cycle: int, cycle_s: float = 0.02, moved_ball_sd_m: float = 0.0
+) -> list[Vote]:
     """The latest vote of each sender among ``reports``, aged to ``now_cycle``.
 
     Age now = the report's ``age_s`` when heard + ``(now_cycle - cycle) *
     cycle_s``. Per sender the youngest report counts (its latest message);
     reports without a vote are skipped, but a newer report without a vote
-    still hides an older one with a vote (the sender withdrew it).
+    still hides an older one with a vote (the sender withdrew it). With
+    ``moved_ball_sd_m`` > 0 each weight is multiplied by ``q_ball_moved``
+    (module docstring) against the :func:`reference_ball` of the latest
+    reports.
     """
+    if not (math.isfinite(moved_ball_sd_m) and moved_ball_sd_m >= 0.0):
+        raise VoteError(f"moved_ball_sd_m must be >= 0, got {moved_ball_sd_m}")
     latest: dict[int, tuple[float, TeamReport]] = {}
     for r in reports:
         age = r.age_s + (now_cycle - r.cycle) * cycle_s
@@ -483,8 +507,16 @@ def votes_from_reports(reports: Iterable[TeamReport], now_cycle: int, cycle_s: f
         held = latest.get(r.sender)
         if held is None or age < held[0]:
             latest[r.sender] = (max(age, 0.0), r)
+    ref = reference_ball([r for _, r in latest.values()], now_cycle, cycle_s) if moved_ball_sd_m > 0.0 else None
+
+    def weight(r: TeamReport) -> float:
+        if ref is None or r.ball is None:
+            return r.vote_weight
+        d2 = (r.ball[0] - ref[0]) ** 2 + (r.ball[1] - ref[1]) ** 2
+        return r.vote_weight * math.exp(-0.5 * d2 / moved_ball_sd_m**2)
+
     return [
-        Vote(r.sender, r.vote_hero, r.vote_weight, age)
+        Vote(r.sender, r.vote_hero, weight(r), age)
         for _, (age, r) in sorted(latest.items())
         if r.vote_hero is not None
     ]

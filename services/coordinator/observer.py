@@ -187,7 +187,7 @@ def believed_heroes(
             r for r in reports
             if r.cycle <= cycle and _age_at(r, cycle, params.cycle_s) <= params.max_report_age_s
         ]
-        ballot = votes_from_reports(fresh, cycle, params.cycle_s)
+        ballot = votes_from_reports(fresh, cycle, params.cycle_s, v.moved_ball_sd_m)
         out[listener] = tally(ballot, v.half_life_s, v.max_age_s, v.tie_tolerance)
     return out
 

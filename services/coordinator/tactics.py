@@ -77,6 +77,7 @@ from services.coordinator.hero_vote import (
     VoteParams,
     nearest_hero,
     quantize_weight,
+    reference_ball,
     votes_from_reports,
 )
 from services.coordinator.roles import RolePlan, plan_roles
@@ -467,11 +468,10 @@ class Tactician:
         return [views[u] for u in sorted(views)]
 
     def _agreed_ball(self, fresh: dict[int, TeamReport], own_ball: BallEstimate | None, cycle: int):
-        """The ball everyone computes from the same messages: seen first, then youngest, then lowest sender."""
-        with_ball = [r for r in fresh.values() if r.ball is not None]
-        if with_ball:
-            r = min(with_ball, key=lambda r: (not r.sees_ball, self._age_now(r, cycle), r.sender))
-            return r.ball
+        """The ball everyone computes from the same messages (:func:`reference_ball`), else the own."""
+        ball = reference_ball(fresh.values(), cycle, self.params.cycle_s)
+        if ball is not None:
+            return ball
         if own_ball is not None and own_ball.age_s <= self.params.behaviour.ball_memory_s:
             return (own_ball.x, own_ball.y)
         return None
@@ -517,7 +517,7 @@ class Tactician:
         else:
             vote = self.election.vote(me, mates, ball_view) if me is not None else None
             if self.profile == Profile.VOTING:
-                ballot = votes_from_reports(fresh.values(), cycle, p.cycle_s)
+                ballot = votes_from_reports(fresh.values(), cycle, p.cycle_s, p.vote.moved_ball_sd_m)
                 if vote is not None and me_unum not in fresh:
                     # Nothing said yet (the first turn): our unsent vote, quantized as it will be heard.
                     ballot.append(Vote(me_unum, vote.hero, quantize_weight(vote.weight), 0.0))
