@@ -41,6 +41,13 @@ one does when it
    ball nor at its rest point) -- ``cos > min_cos`` = 0.7, ~45 degrees;
 4. is the side's standing player nearest the ball, within ``chase_m`` (6 m,
    a full kick's roll) and closing on it as in 3: the chase after a kick.
+   When the nearest player is not closing, the nearest one that is counts
+   instead, if it is at most ``chase_slack_m`` (1 m) farther: the vote may
+   rightly send a player from behind the ball rather than one just in front
+   of it, which must walk round the ball and turn (about a second, or 0.7 m
+   of walking), and a chaser 1 cm farther than a teammate walking sideways is
+   still the one going for the ball. ``single_hero_fraction_strict`` scores
+   the same cycles with ``chase_slack_m = 0`` (only the nearest counts).
 
 A formation player keeps at least 2.5 m from the ball (the coordinator's
 slots, :mod:`services.coordinator.formation`), so it is none of these unless
@@ -50,6 +57,7 @@ two Heroes, whoever is nearer.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter, OrderedDict
 from dataclasses import dataclass
@@ -94,10 +102,14 @@ class HeroRule:
     walk_speed_mps: float = 0.7
     intercept_iterations: int = 4
     intercept_max_s: float = 4.0
+    #: rule 4 also takes the nearest *closing* player when it is at most this much farther than the
+    #: nearest one (0: only the nearest counts, the rule of sessions 1-4)
+    chase_slack_m: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("approach_m", "chase_m", "doorstep_m", "approach_point_m", "min_speed_mps", "contact_m",
-                     "kick_hold_s", "ball_decay_per_s", "near_ball_m", "walk_speed_mps", "intercept_max_s"):
+                     "kick_hold_s", "ball_decay_per_s", "near_ball_m", "walk_speed_mps", "intercept_max_s",
+                     "chase_slack_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
@@ -178,6 +190,10 @@ def acting_heroes(
         nearest = np.flatnonzero(standing)[int(np.argmin(np.where(standing, dist, np.inf)[standing]))]
         if dist[nearest] <= rule.doorstep_m or (closing[nearest] and dist[nearest] <= rule.chase_m):
             acting[nearest] = True
+        elif rule.chase_slack_m > 0.0:
+            chasers = np.flatnonzero(standing & closing & (dist <= min(rule.chase_m, dist[nearest] + rule.chase_slack_m)))
+            if len(chasers):
+                acting[chasers[int(np.argmin(dist[chasers]))]] = True
     return sorted(int(u) for u in unums[acting])
 
 
@@ -228,6 +244,9 @@ class GameEvaluator:
         #: per side: PlayOn cycles, cycles with exactly one acting Hero, summed players near the ball
         self.hero_cycles = {"left": 0, "right": 0}
         self.single_hero_cycles = {"left": 0, "right": 0}
+        #: the same under the strict rule (``chase_slack_m = 0``)
+        self._strict_rule = dataclasses.replace(hero_rule, chase_slack_m=0.0)
+        self.single_hero_cycles_strict = {"left": 0, "right": 0}
         self.no_hero_cycles = {"left": 0, "right": 0}
         self.near_ball_sum = {"left": 0, "right": 0}
         #: per side: unum -> the last PlayOn cycle it was within ``contact_m`` of the ball (standing)
@@ -258,6 +277,9 @@ class GameEvaluator:
                 reason = hero_cycle_reason(truth, side, self.hero_rule, recent)
                 self.last_heroes[side] = (heroes, reason)
                 self.single_hero_cycles[side] += int(len(heroes) == 1)
+                self.single_hero_cycles_strict[side] += int(
+                    len(heroes) == 1 if self._strict_rule == self.hero_rule
+                    else len(acting_heroes(truth, side, self._strict_rule, recent)) == 1)
                 self.no_hero_cycles[side] += int(not heroes)
                 self.near_ball_sum[side] += players_near_ball(truth, side, self.hero_rule.near_ball_m)
                 self.hero_reasons[side][reason] += 1
@@ -315,6 +337,8 @@ class GameEvaluator:
         n = self.hero_cycles[side]
         return {
             "single_hero_fraction": round(self.single_hero_cycles[side] / n, 5) if n else None,
+            # rule 4 without its slack (only the nearest player chases): the figure of sessions 1-4
+            "single_hero_fraction_strict": round(self.single_hero_cycles_strict[side] / n, 5) if n else None,
             # the rest of the cycles: nobody on the ball, or several
             "no_hero_fraction": round(self.no_hero_cycles[side] / n, 5) if n else None,
             "multi_hero_fraction": round((n - self.single_hero_cycles[side] - self.no_hero_cycles[side]) / n, 5)

@@ -9,7 +9,8 @@ even number of games every profile kicks off from both halves.
 
 Aggregation (:func:`aggregate`), per profile over every side it played
 (a self-play game gives two sides, counted as one game): ``goals_for`` /
-``goals_against`` summed; ``single_hero_fraction``,
+``goals_against`` summed; ``single_hero_fraction`` (and beside it
+``single_hero_fraction_strict``, the rule without its chase slack),
 ``mean_players_near_ball``, ``agreement_s`` averaged over the sides that
 have the figure (None when none has); ``role_conflicts`` summed (the
 observer's conflict onsets); ``games`` the number of games the profile played
@@ -54,7 +55,7 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str], ...] = (
     ("no-comm", "no-comm"),
 )
 #: averaged per profile; the rest of the figures are summed
-_AVERAGED = ("single_hero_fraction", "mean_players_near_ball", "agreement_s")
+_AVERAGED = ("single_hero_fraction", "single_hero_fraction_strict", "mean_players_near_ball", "agreement_s")
 
 
 def parse_pairings(text: str) -> tuple[tuple[str, str], ...]:
@@ -104,6 +105,7 @@ def side_figures(summary: dict[str, Any], side: str) -> dict[str, Any]:
         "goals_for": int(mine.get("goals", 0)),
         "goals_against": int(teams.get(other, {}).get("goals", 0)),
         "single_hero_fraction": hero.get("single_hero_fraction"),
+        "single_hero_fraction_strict": hero.get("single_hero_fraction_strict"),
         "mean_players_near_ball": hero.get("mean_players_near_ball"),
         "role_conflicts": hero.get("role_conflicts"),
         "agreement_s": hero.get("agreement_s"),
@@ -148,7 +150,7 @@ def aggregate(matches: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         figures["games"] = games[profile]
         out[profile] = {k: figures[k] for k in (
             "single_hero_fraction", "mean_players_near_ball", "role_conflicts", "agreement_s",
-            "goals_for", "goals_against", "games",
+            "goals_for", "goals_against", "games", "single_hero_fraction_strict",
         )}
     return out
 
@@ -195,8 +197,8 @@ async def run_hero_experiment(
 
 
 def print_table(result: dict[str, Any]) -> None:
-    cols = ("single_hero_fraction", "mean_players_near_ball", "role_conflicts", "agreement_s",
-            "goals_for", "goals_against", "games")
+    cols = ("single_hero_fraction", "single_hero_fraction_strict", "mean_players_near_ball", "role_conflicts",
+            "agreement_s", "goals_for", "goals_against", "games")
     print(f"{'profile':<9} " + " ".join(f"{c:>22}" for c in cols))
     for profile, fig in result["profiles"].items():
         print(f"{profile:<9} " + " ".join(f"{str(fig[c]):>22}" for c in cols))

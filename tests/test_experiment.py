@@ -82,10 +82,28 @@ def test_walking_past_away_slowly_or_far_is_not_acting_as_hero():
         player(2, -2.0, 0.0, vy=0.3),  # across: cos 0
         player(3, -2.0, 0.0, vx=-0.3),  # away
         player(4, -2.0, 0.0, vx=0.1),  # too slow
-        player(5, -3.0, 0.0, vx=0.5),  # 3 m out
+        player(5, -3.1, 0.0, vx=0.5),  # 3.1 m out: more than the 1 m chase slack behind the nearest (2 m)
         player(6, -1.0, 0.0, vx=0.5, fallen=True),  # sliding while fallen
     ])
     assert acting_heroes(t, "left") == []
+
+
+def test_the_nearest_chaser_counts_when_a_nearer_teammate_walks_elsewhere():
+    # 2 walks across 1 cm nearer the ball; 5 goes for it from 3 m: one Hero, unless the slack is 0.
+    chase = [player(2, -2.99, 0.0, vy=0.5), player(5, -3.0, 0.0, vx=0.5), player(7, -3.5, 0.5, vx=0.5)]
+    assert acting_heroes(truth(chase), "left") == [5]  # only the nearest chaser beyond 2 m
+    assert acting_heroes(truth(chase), "left", HeroRule(chase_slack_m=0.0)) == []
+    assert acting_heroes(truth(chase), "left", HeroRule(chase_slack_m=0.5)) == [5]
+    # Beyond the slack it is nobody's ball: 2 at 1.5 m stands still, 5 at 3 m closes.
+    far = [player(2, -1.5, 0.0), player(5, -3.0, 0.0, vx=0.5)]
+    assert acting_heroes(truth(far), "left") == []
+    ev = GameEvaluator()
+    ev.on_truth(truth(chase, cycle=1))
+    ev.on_truth(truth(far, cycle=2))
+    got = ev.hero_summary("left")
+    assert got["single_hero_fraction"] == pytest.approx(0.5) and got["single_hero_fraction_strict"] == 0.0
+    with pytest.raises(ValueError, match="chase_slack_m"):
+        HeroRule(chase_slack_m=-1.0)
 
 
 def test_a_player_on_the_ball_acts_as_hero_whatever_it_does():
@@ -183,7 +201,8 @@ def test_aggregation_sums_goals_and_averages_fractions_per_profile():
     assert v["agreement_s"] == pytest.approx((0.1 + 0.3 + 0.2) / 3)  # sides without the figure left out
     assert v["role_conflicts"] == 4
     assert got["no-comm"] == {"single_hero_fraction": 0.4, "mean_players_near_ball": 2.2, "role_conflicts": 0,
-                              "agreement_s": None, "goals_for": 0, "goals_against": 1, "games": 1}
+                              "agreement_s": None, "goals_for": 0, "goals_against": 1, "games": 1,
+                              "single_hero_fraction_strict": None}  # the fake summaries leave it out
     assert got["nearest"]["role_conflicts"] == 7 and got["nearest"]["goals_for"] == 1
 
 
@@ -200,8 +219,9 @@ def test_one_tiny_experiment_runs_end_to_end(tmp_path):
     assert set(result) == {"profiles", "matches"}
     assert set(result["profiles"]) == {"voting", "no-comm"}
     for figures in result["profiles"].values():
+        # the keys, and beside them the figure under the strict rule
         assert set(figures) == {"single_hero_fraction", "mean_players_near_ball", "role_conflicts", "agreement_s",
-                                "goals_for", "goals_against", "games"}
+                                "goals_for", "goals_against", "games", "single_hero_fraction_strict"}
         assert figures["games"] == 1
     (match,) = result["matches"]
     assert (match["seed"], match["left_profile"], match["right_profile"]) == (0, "voting", "no-comm")
