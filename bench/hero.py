@@ -23,7 +23,11 @@ of stdout), per side:
     player nearest the ball; for the multi-Hero cycles the median distance
     of the second Hero.
 
-``--trace`` also writes the per-cycle records (JSON lines) for a closer look.
+``--trace`` also writes the per-cycle records (JSON lines) for a closer look;
+each carries ``elected``, the Hero most of the side's agents elect in that
+cycle by the team's observer (None without a vote or an observer: no-comm,
+nearest), so a no-Hero cycle shows whether the team had chosen someone who
+was not yet going for the ball.
 Deterministic for a seed up to the scheduling of the agents' processes
 (fast mode waits for every answer, so the game replays).
 """
@@ -42,7 +46,8 @@ import numpy as np
 
 import deploy.game as game
 from deploy.evaluation import GameEvaluator
-from shared.schemas import GroundTruth
+from shared import keys
+from shared.schemas import GroundTruth, SchemaError, TeamAgreement, decode
 
 CYCLE_S = 0.02
 
@@ -53,6 +58,16 @@ class TracingEvaluator(GameEvaluator):
     def __init__(self) -> None:
         super().__init__()
         self.records: list[dict[str, Any]] = []
+        #: side -> the latest observer snapshot's majority Hero (0 = none)
+        self.elected: dict[str, int | None] = {}
+        self.team_sides: dict[str, str] = {}
+
+    def on_agreement(self, agreement: TeamAgreement) -> None:
+        side = self.team_sides.get(agreement.team)
+        if side is None:
+            return
+        votes = [h for h in agreement.hero_by_agent.values() if h]
+        self.elected[side] = max(sorted(set(votes)), key=votes.count) if votes else None
 
     def on_truth(self, truth: GroundTruth) -> None:
         new_playon = truth.play_mode == "PlayOn" and truth.cycle not in self._truth
@@ -66,6 +81,7 @@ class TracingEvaluator(GameEvaluator):
                 "side": side,
                 "reason": reason,
                 "heroes": heroes,
+                "elected": self.elected.get(side),
                 "ball": [round(v, 3) for v in truth.ball[:2]],
                 "ball_v": [round(v, 3) for v in truth.ball_velocity[:2]],
                 "players": [[a.unum, round(a.x, 3), round(a.y, 3), round(a.vx, 3), round(a.vy, 3), a.fallen]
@@ -147,6 +163,27 @@ def run(argv: Sequence[str] | None = None) -> None:
         def __init__(self) -> None:
             super().__init__()
             self.evaluator = evaluator
+
+        def start(self, session) -> None:
+            super().start(session)
+            loop = asyncio.get_running_loop()
+
+            def on_sample(sample) -> None:  # a Zenoh thread: hand over, never block
+                payload = sample.payload.to_bytes()
+                try:
+                    loop.call_soon_threadsafe(on_payload, payload)
+                except RuntimeError:
+                    pass
+
+            def on_payload(payload: bytes) -> None:
+                try:
+                    evaluator.on_agreement(decode(payload, TeamAgreement))
+                except SchemaError:
+                    self.bad_payloads += 1
+
+            for team in plan.teams:
+                evaluator.team_sides[team.name] = team.side
+                self._subs.append(session.declare_subscriber(keys.observer_view(team.name), on_sample))
 
     n = args.players
     plan = game.GamePlan(
