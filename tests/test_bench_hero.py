@@ -1,0 +1,30 @@
+"""bench hero's trace: each PlayOn record carries the Hero most of the side's agents elect (the observer's view)."""
+
+from __future__ import annotations
+
+from bench.hero import TracingEvaluator
+from shared.schemas import AgentTruth, GroundTruth, TeamAgreement
+
+
+def _truth(cycle: int) -> GroundTruth:
+    agents = [AgentTruth("A", "left", 2, -0.3, 0.0, 0.0), AgentTruth("A", "left", 3, -4.0, 0.0, 0.0),
+              AgentTruth("B", "right", 2, 3.0, 0.0, 0.0)]
+    return GroundTruth(cycle, cycle * 0.02, 0.0, "PlayOn", (0.0, 0.0, 0.04), (0.0, 0.0, 0.0), agents)
+
+
+def test_records_carry_the_majority_elected_hero_per_side():
+    ev = TracingEvaluator()
+    ev.team_sides = {"A": "left", "B": "right"}
+    ev.on_truth(_truth(1))  # no observer heard yet
+    # Three agents elect 2, one elects 3, one none: the majority is 2; ties would go to the lowest unum.
+    ev.on_agreement(TeamAgreement("A", 1, {"1": 2, "2": 2, "3": 3, "4": 2, "5": 0}))
+    ev.on_agreement(TeamAgreement("Other", 1, {"1": 9}))  # not a team of this game: ignored
+    ev.on_truth(_truth(2))
+    ev.on_agreement(TeamAgreement("A", 2, {"1": 3, "2": 2}))
+    ev.on_agreement(TeamAgreement("B", 2, {"1": 0}))  # nobody elects anyone (no-comm, nearest)
+    ev.on_truth(_truth(3))
+    by = {(r["cycle"], r["side"]): r for r in ev.records}
+    assert by[(1, "left")]["elected"] is None and by[(1, "right")]["elected"] is None
+    assert by[(2, "left")]["elected"] == 2 and by[(2, "left")]["heroes"] == [2]
+    assert by[(3, "left")]["elected"] == 2  # a 1:1 tie goes to the lower unum
+    assert by[(3, "right")]["elected"] is None
