@@ -60,8 +60,9 @@ vote's own message to the team's latest ball (:func:`reference_ball`: seen
 first, then youngest, then lowest sender, all from the same messages): a vote
 cast on a ball that has since been kicked elsewhere says little about who
 should take it now, and without the discount the team follows a kick only
-after about four new votes (0.15 s) have outweighed the old ones. The Hero is the unum
-with the largest total; totals within ``tie_tolerance`` of the best are
+after about four new votes (0.15 s) have outweighed the old ones.
+
+The Hero is the unum with the largest total; totals within ``tie_tolerance`` of the best are
 ties, broken to the lowest unum. :func:`tally` sums in voter order, so the
 result (bit for bit) does not depend on the order of the votes.
 
