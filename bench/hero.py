@@ -58,7 +58,7 @@ class TracingEvaluator(GameEvaluator):
     def __init__(self) -> None:
         super().__init__()
         self.records: list[dict[str, Any]] = []
-        #: side -> the latest observer snapshot's majority Hero (0 = none)
+        #: side -> the latest observer snapshot's majority Hero (None: nobody elected)
         self.elected: dict[str, int | None] = {}
         self.team_sides: dict[str, str] = {}
 
@@ -166,16 +166,8 @@ def run(argv: Sequence[str] | None = None) -> None:
 
         def start(self, session) -> None:
             super().start(session)
-            loop = asyncio.get_running_loop()
 
-            def on_sample(sample) -> None:  # a Zenoh thread: hand over, never block
-                payload = sample.payload.to_bytes()
-                try:
-                    loop.call_soon_threadsafe(on_payload, payload)
-                except RuntimeError:
-                    pass
-
-            def on_payload(payload: bytes) -> None:
+            def on_agreement(_key: str, _kind, payload: bytes) -> None:
                 try:
                     evaluator.on_agreement(decode(payload, TeamAgreement))
                 except SchemaError:
@@ -183,7 +175,7 @@ def run(argv: Sequence[str] | None = None) -> None:
 
             for team in plan.teams:
                 evaluator.team_sides[team.name] = team.side
-                self._subs.append(session.declare_subscriber(keys.observer_view(team.name), on_sample))
+                self._subs.append(session.declare_subscriber(keys.observer_view(team.name), self.bridge(on_agreement)))
 
     n = args.players
     plan = game.GamePlan(

@@ -191,7 +191,8 @@ def acting_heroes(
         if dist[nearest] <= rule.doorstep_m or (closing[nearest] and dist[nearest] <= rule.chase_m):
             acting[nearest] = True
         elif rule.chase_slack_m > 0.0:
-            chasers = np.flatnonzero(standing & closing & (dist <= min(rule.chase_m, dist[nearest] + rule.chase_slack_m)))
+            reach = min(rule.chase_m, dist[nearest] + rule.chase_slack_m)
+            chasers = np.flatnonzero(standing & closing & (dist <= reach))
             if len(chasers):
                 acting[chasers[int(np.argmin(dist[chasers]))]] = True
     return sorted(int(u) for u in unums[acting])
@@ -244,8 +245,8 @@ class GameEvaluator:
         #: per side: PlayOn cycles, cycles with exactly one acting Hero, summed players near the ball
         self.hero_cycles = {"left": 0, "right": 0}
         self.single_hero_cycles = {"left": 0, "right": 0}
-        #: the same under the strict rule (``chase_slack_m = 0``)
-        self._strict_rule = dataclasses.replace(hero_rule, chase_slack_m=0.0)
+        #: the same under the strict rule (``chase_slack_m = 0``); None when the rule already is strict
+        self._strict_rule = dataclasses.replace(hero_rule, chase_slack_m=0.0) if hero_rule.chase_slack_m else None
         self.single_hero_cycles_strict = {"left": 0, "right": 0}
         self.no_hero_cycles = {"left": 0, "right": 0}
         self.near_ball_sum = {"left": 0, "right": 0}
@@ -277,9 +278,8 @@ class GameEvaluator:
                 reason = hero_cycle_reason(truth, side, self.hero_rule, recent)
                 self.last_heroes[side] = (heroes, reason)
                 self.single_hero_cycles[side] += int(len(heroes) == 1)
-                self.single_hero_cycles_strict[side] += int(
-                    len(heroes) == 1 if self._strict_rule == self.hero_rule
-                    else len(acting_heroes(truth, side, self._strict_rule, recent)) == 1)
+                strict = heroes if self._strict_rule is None else acting_heroes(truth, side, self._strict_rule, recent)
+                self.single_hero_cycles_strict[side] += int(len(strict) == 1)
                 self.no_hero_cycles[side] += int(not heroes)
                 self.near_ball_sum[side] += players_near_ball(truth, side, self.hero_rule.near_ball_m)
                 self.hero_reasons[side][reason] += 1

@@ -192,19 +192,21 @@ class GameMonitor:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._subs: list[Any] = []
 
-    def start(self, session) -> None:
-        self._loop = asyncio.get_running_loop()
+    def bridge(self, fn):
+        """A Zenoh callback that hands ``fn(key, kind, payload)`` to the monitor's loop (never blocks Zenoh's thread)."""
         loop = self._loop
 
-        def bridge(fn):
-            def cb(sample) -> None:
-                try:
-                    loop.call_soon_threadsafe(fn, str(sample.key_expr), sample.kind, sample.payload.to_bytes())
-                except RuntimeError:
-                    pass
+        def cb(sample) -> None:
+            try:
+                loop.call_soon_threadsafe(fn, str(sample.key_expr), sample.kind, sample.payload.to_bytes())
+            except RuntimeError:
+                pass
 
-            return cb
+        return cb
 
+    def start(self, session) -> None:
+        self._loop = asyncio.get_running_loop()
+        bridge = self.bridge
         self._subs.append(session.liveliness().declare_subscriber(keys.ALL_ALIVE, bridge(self._on_alive), history=True))
         self._subs.append(session.declare_subscriber(keys.CLOCK, bridge(self._on_clock)))
         self._subs.append(session.declare_subscriber(keys.ALL_STATUS, bridge(self._on_status)))
