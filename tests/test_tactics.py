@@ -104,6 +104,35 @@ def test_between_shooting_and_dribbling_range_the_hero_dribbles_on_toward_the_go
     assert a.kick is not None
 
 
+def test_a_pressed_hero_kicks_the_ball_past_the_opponent_instead_of_dribbling_into_it():
+    from services.coordinator.hero_behaviour import HeroParams, escape_direction
+    me = agent()
+    ball = (0.0, 0.0)
+    p = pose(me, -0.2, 0.0, 0.0)
+    presser = PlayerEstimate("Other", 9, False, 0.5, 0.0)  # at the ball, straight in the lane
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball, [presser]), Role.HERO, None)
+    assert a.kick is not None and 0.3 <= abs(a.kick[1]) < HeroParams().kick_max_angle_rad
+    # the ball's line misses the presser's feet (0.10 m) plus the ball (0.04 m)
+    assert 0.5 * math.sin(abs(a.kick[1])) > 0.14
+    # Control: the same opponent 1.5 m out does not press: the Hero dribbles (walks through the ball).
+    far = PlayerEstimate("Other", 9, False, 1.5, 0.0)
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball, [far]), Role.HERO, None)
+    assert a.kick is None and a.walk[0] > 0.3
+    # A wall with no gap the body can kick through: dribble, no kick.
+    wall = [PlayerEstimate("Other", 9 + i, False, 0.5, y) for i, y in enumerate((-0.3, 0.0, 0.3))]
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball, wall), Role.HERO, None)
+    assert a.kick is None
+    # Beside the side line the escape goes toward the field's centre, never out: a roll of 5.7 m
+    # at +-0.3 rad from y = 9 m would end 1.7 m off the line's side.
+    near_line = (0.0, FIELD.half_width - 1.0)
+    d = escape_direction(FIELD, near_line, 0.0, 0.0, [(0.5, near_line[1])])
+    assert d is not None and d < -0.3
+    end_y = near_line[1] + 6.0 / 1.05 * math.sin(d)
+    assert abs(end_y) < FIELD.half_width
+    # never backward, whatever blocks the forward lanes
+    assert escape_direction(FIELD, ball, math.pi, math.pi, []) is None
+
+
 def test_the_shot_goes_to_the_corner_away_from_the_goalie():
     from services.coordinator.hero_behaviour import shot_target
     gx, corner = FIELD.opponent_goal_x, FIELD.goal_half_width - 0.3
@@ -417,9 +446,11 @@ def test_the_new_behaviour_settings_refuse_bad_values():
         for bad in (-0.1, math.nan, math.inf):
             with pytest.raises(ValueError, match=name):
                 TacticsParams(**{name: bad})
-    for name in ("dribble_range_m", "shot_post_margin_m", "shoot_range_m"):
+    for name in ("dribble_range_m", "shot_post_margin_m", "shoot_range_m", "press_radius_m", "escape_lane_base_m"):
         with pytest.raises(ValueError, match=name):
             HeroParams(**{name: math.nan})
+    with pytest.raises(ValueError, match="escape_step_rad"):
+        HeroParams(escape_step_rad=0.0)
     from services.coordinator.hero_vote import VoteError, VoteParams
     for bad in (-0.1, math.nan, math.inf):
         with pytest.raises(VoteError, match="moved_ball_sd_m"):

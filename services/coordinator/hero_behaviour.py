@@ -43,6 +43,27 @@ the goal is farther than ``shoot_range_m``: walk through the ball along
 the aim, steering back onto the aim line. In an opponent's set piece the
 Hero waits ``set_piece_distance_m`` behind the ball.
 
+The escape kick (a contested ball)
+----------------------------------
+Dribbling into an opponent who stands at the ball is a scrum: two Heroes
+push the ball between them, neither gets it into a kick window facing a
+free lane, and the ball crawls for tens of seconds (a traced 60 s game had
+one of 17 s). So when an opponent is within ``press_radius_m`` of the ball
+and the kick at the target is not on (its lane blocked, or the goal in
+dribbling range), a Hero with the ball in its kick window kicks it past the
+opponents instead (:func:`escape_direction`): the first of ``aim + d``, ``d``
+in 0, +-``escape_step_rad``, ... up to +-``escape_max_rad`` (smallest turn
+first, then the side of the field's centre line), whose first
+``kick_lane_length_m`` are clear, that the body can kick (within
+``kick_max_angle_rad`` of the heading), that goes forward (within
+``escape_max_heading_rad`` of +x) and whose roll (``kick_speed / k``) stays
+in the field or ends in the goal. The escape lane is narrower than the
+aim's and widens with the distance: the ball passes an opponent whose feet
+(0.10 m, plus the ball's 0.04 m radius) it misses, and one metre out the
+opponent has had about 0.2 s to step 0.13 m into its way, to which the
+kick's 4 degree direction noise adds 0.07 m (``escape_lane_base_m +
+escape_lane_growth * along``). No such direction: it dribbles as before.
+
 The shot
 --------
 A full kick slows by ``k`` per metre rolled (``dv/dx = -k``): from 6 m/s it
@@ -68,7 +89,9 @@ from shared.field import FieldModel, wrap_angle
 from shared.schemas import Action, AgentId, Pose
 from services.coordinator.skeleton_behaviour import BehaviourParams, walk_to
 
-__all__ = ["HeroParams", "intercept_point", "lane_blocked", "around_ball", "shot_target", "hero_action"]
+__all__ = [
+    "HeroParams", "intercept_point", "lane_blocked", "escape_direction", "around_ball", "shot_target", "hero_action",
+]
 
 
 @dataclass(frozen=True)
@@ -105,6 +128,17 @@ class HeroParams:
     intercept_max_s: float = 4.0
     intercept_iterations: int = 3
     set_piece_distance_m: float = 2.0
+    #: an opponent this near the ball presses the Hero: it kicks past the opponents rather than dribble
+    press_radius_m: float = 1.2
+    escape_step_rad: float = 0.3
+    escape_max_rad: float = 1.2
+    #: an escape kick goes at most this far off +x (the attack), rad
+    escape_max_heading_rad: float = 1.3
+    #: the escape lane's half width at the ball (m) and its growth per metre along it
+    escape_lane_base_m: float = 0.16
+    escape_lane_growth: float = 0.18
+    #: the roll of an escape kick must stay this far inside the side and goal lines (m)
+    escape_field_margin_m: float = 0.3
 
     def __post_init__(self) -> None:
         for name, v in vars(self).items():
@@ -114,6 +148,8 @@ class HeroParams:
             raise ValueError("HeroParams.kick_reach_min_m must be below kick_reach_max_m")
         if self.ball_decay_per_s <= 0.0:
             raise ValueError("HeroParams.ball_decay_per_s must be > 0")
+        if self.escape_step_rad <= 0.0:
+            raise ValueError("HeroParams.escape_step_rad must be > 0")
 
 
 def _rolled(ball: tuple[float, float], velocity: tuple[float, float], t: float, k: float) -> tuple[float, float]:
@@ -147,6 +183,60 @@ def lane_blocked(
     along = rel[:, 0] * math.cos(aim) + rel[:, 1] * math.sin(aim)
     across = -rel[:, 0] * math.sin(aim) + rel[:, 1] * math.cos(aim)
     return bool(np.any((along > 0.0) & (along < length_m) & (np.abs(across) < half_width_m)))
+
+
+def _escape_lane_clear(
+    ball: tuple[float, float], direction: float, opponents: np.ndarray, p: HeroParams
+) -> bool:
+    """No opponent within the escape lane (``escape_lane_base_m + escape_lane_growth * along``) along ``direction``."""
+    if not len(opponents):
+        return True
+    rel = opponents - np.asarray(ball)
+    c, s = math.cos(direction), math.sin(direction)
+    along = rel[:, 0] * c + rel[:, 1] * s
+    across = np.abs(-rel[:, 0] * s + rel[:, 1] * c)
+    half = p.escape_lane_base_m + p.escape_lane_growth * np.maximum(along, 0.0)
+    return not bool(np.any((along > -0.05) & (along < p.kick_lane_length_m) & (across < half)))
+
+
+def _stays_in_play(field: FieldModel, ball: tuple[float, float], direction: float, roll_m: float, margin: float) -> bool:
+    """The ball rolled ``roll_m`` from ``ball`` along ``direction`` ends in the field (``margin`` in) or in the goal."""
+    ex, ey = ball[0] + roll_m * math.cos(direction), ball[1] + roll_m * math.sin(direction)
+    if abs(ey) > field.half_width - margin or ex < -field.half_length + margin:
+        return False
+    if ex <= field.half_length - margin:
+        return True
+    # Beyond the opponent goal line: in play only through the goal mouth.
+    t = (field.half_length - ball[0]) / (ex - ball[0])
+    return abs(ball[1] + t * (ey - ball[1])) < field.goal_half_width
+
+
+def escape_direction(
+    field: FieldModel, ball: tuple[float, float], aim: float, heading: float,
+    opponents: Sequence[tuple[float, float]], p: HeroParams | None = None,
+) -> float | None:
+    """The direction (team frame, rad) to kick a contested ball past the opponents, None if there is none.
+
+    Module docstring, "The escape kick": ``aim`` is the direction at the
+    target, ``heading`` the kicker's body heading (both team frame, rad,
+    counter-clockwise from +x).
+    """
+    p = p or HeroParams()
+    opp = np.asarray(opponents, dtype=float).reshape(-1, 2)
+    roll_m = p.kick_speed_mps / p.ball_decay_per_s
+    toward_centre = -1.0 if ball[1] > 0.0 else 1.0
+    steps = int(p.escape_max_rad / p.escape_step_rad + 1e-9)
+    offsets = [0.0]
+    for i in range(1, steps + 1):
+        offsets += [toward_centre * i * p.escape_step_rad, -toward_centre * i * p.escape_step_rad]
+    for d in offsets:
+        direction = wrap_angle(aim + d)
+        if abs(direction) > p.escape_max_heading_rad or abs(wrap_angle(direction - heading)) >= p.kick_max_angle_rad:
+            continue
+        if _escape_lane_clear(ball, direction, opp, p) and _stays_in_play(
+                field, ball, direction, roll_m, p.escape_field_margin_m):
+            return direction
+    return None
 
 
 def around_ball(
@@ -229,6 +319,11 @@ def _close_in(pose: Pose, tx: float, ty: float, face: float, b: BehaviourParams,
     return vx, vy, omega
 
 
+def _pressed(ball: tuple[float, float], opponents: Sequence[tuple[float, float]], radius_m: float) -> bool:
+    """An opponent within ``radius_m`` of ``ball``."""
+    return any(math.hypot(x - ball[0], y - ball[1]) < radius_m for x, y in opponents)
+
+
 def _target(
     field: FieldModel, ball: tuple[float, float], opponents: Sequence[tuple[float, float]], p: HeroParams
 ) -> tuple[float, float]:
@@ -275,6 +370,11 @@ def hero_action(
         at_foot, aim_now, opponents, p.kick_lane_length_m, p.kick_lane_half_width_m))
     if in_window and abs(kick_dir) < p.kick_max_angle_rad and speed < p.kick_max_ball_speed_mps and not blocked:
         return Action(agent, cycle, kick=(p.kick_speed_mps, kick_dir), walk=(0.0, 0.0, 0.0), head=head)
+    if in_window and blocked and speed < p.kick_max_ball_speed_mps and _pressed(at_foot, opponents, p.press_radius_m):
+        escape = escape_direction(field, at_foot, aim_now, pose.theta, opponents, p)
+        if escape is not None:
+            return Action(agent, cycle, kick=(p.kick_speed_mps, wrap_angle(escape - pose.theta)),
+                          walk=(0.0, 0.0, 0.0), head=head)
 
     # Where to meet the ball, and the line from there to the goal.
     bx, by = intercept_point((pose.x, pose.y), ball, ball_velocity, b.max_speed, p)
