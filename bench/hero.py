@@ -27,7 +27,9 @@ of stdout), per side:
 each carries ``elected``, the Hero most of the side's agents elect in that
 cycle by the team's observer (None without a vote or an observer: no-comm,
 nearest), so a no-Hero cycle shows whether the team had chosen someone who
-was not yet going for the ball.
+was not yet going for the ball, and ``by_agent``, the Hero each agent
+elects by the same observer (unum -> Hero, 0: none), to find the agent that
+disagrees with the others.
 Deterministic for a seed up to the scheduling of the agents' processes
 (fast mode waits for every answer, so the game replays).
 """
@@ -60,6 +62,8 @@ class TracingEvaluator(GameEvaluator):
         self.records: list[dict[str, Any]] = []
         #: side -> the latest observer snapshot's majority Hero (None: nobody elected)
         self.elected: dict[str, int | None] = {}
+        #: side -> the latest observer snapshot's Hero per agent (unum -> Hero, 0: none)
+        self.by_agent: dict[str, dict[int, int]] = {}
         self.team_sides: dict[str, str] = {}
 
     def on_agreement(self, agreement: TeamAgreement) -> None:
@@ -68,6 +72,7 @@ class TracingEvaluator(GameEvaluator):
             return
         votes = [h for h in agreement.hero_by_agent.values() if h]
         self.elected[side] = max(sorted(set(votes)), key=votes.count) if votes else None
+        self.by_agent[side] = {int(u): int(h) for u, h in sorted(agreement.hero_by_agent.items(), key=lambda i: int(i[0]))}
 
     def on_truth(self, truth: GroundTruth) -> None:
         new_playon = truth.play_mode == "PlayOn" and truth.cycle not in self._truth
@@ -82,6 +87,7 @@ class TracingEvaluator(GameEvaluator):
                 "reason": reason,
                 "heroes": heroes,
                 "elected": self.elected.get(side),
+                "by_agent": self.by_agent.get(side, {}),
                 "ball": [round(v, 3) for v in truth.ball[:2]],
                 "ball_v": [round(v, 3) for v in truth.ball_velocity[:2]],
                 "players": [[a.unum, round(a.x, 3), round(a.y, 3), round(a.vx, 3), round(a.vy, 3), a.fallen]

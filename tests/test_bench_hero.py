@@ -28,3 +28,7 @@ def test_records_carry_the_majority_elected_hero_per_side():
     assert by[(2, "left")]["elected"] == 2 and by[(2, "left")]["heroes"] == [2]
     assert by[(3, "left")]["elected"] == 2  # a 1:1 tie goes to the lower unum
     assert by[(3, "right")]["elected"] is None
+    # beside the majority, each agent's own Hero (0: none), to find the one agent that disagrees
+    assert by[(1, "left")]["by_agent"] == {}
+    assert by[(2, "left")]["by_agent"] == {1: 2, 2: 2, 3: 3, 4: 2, 5: 0}
+    assert by[(3, "right")]["by_agent"] == {1: 0}
