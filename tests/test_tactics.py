@@ -451,6 +451,8 @@ def test_the_new_behaviour_settings_refuse_bad_values():
             HeroParams(**{name: math.nan})
     with pytest.raises(ValueError, match="escape_step_rad"):
         HeroParams(escape_step_rad=0.0)
+    with pytest.raises(ValueError, match="escape_max_heading_rad"):
+        HeroParams(escape_max_heading_rad=math.pi / 2)
     from services.coordinator.hero_vote import VoteError, VoteParams
     for bad in (-0.1, math.nan, math.inf):
         with pytest.raises(VoteError, match="moved_ball_sd_m"):

@@ -150,6 +150,8 @@ class HeroParams:
             raise ValueError("HeroParams.ball_decay_per_s must be > 0")
         if self.escape_step_rad <= 0.0:
             raise ValueError("HeroParams.escape_step_rad must be > 0")
+        if not self.escape_max_heading_rad < math.pi / 2.0:
+            raise ValueError("HeroParams.escape_max_heading_rad must be below pi/2 (an escape kick goes forward)")
 
 
 def _rolled(ball: tuple[float, float], velocity: tuple[float, float], t: float, k: float) -> tuple[float, float]:
@@ -206,7 +208,9 @@ def _stays_in_play(field: FieldModel, ball: tuple[float, float], direction: floa
         return False
     if ex <= field.half_length - margin:
         return True
-    # Beyond the opponent goal line: in play only through the goal mouth.
+    # Beyond the opponent goal line: in play only through the goal mouth (the kick goes forward, ex > ball x).
+    if ball[0] >= field.half_length or ex <= ball[0]:
+        return False
     t = (field.half_length - ball[0]) / (ex - ball[0])
     return abs(ball[1] + t * (ey - ball[1])) < field.goal_half_width
 
