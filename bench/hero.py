@@ -23,6 +23,13 @@ of stdout), per side:
     player nearest the ball; for the multi-Hero cycles the median distance
     of the second Hero.
 
+And for the game (``play``, from the same records): ``contested_fraction``,
+the share of PlayOn cycles with a standing player of each side within
+``CONTEST_M`` (0.5 m) of the ball -- two Heroes pushing the ball between
+them, the scrum the Hero's escape kick breaks up -- ``longest_contest_s``,
+and ``kicks_per_min``, rises of the ball's speed by more than
+``KICK_RISE_MPS`` (1 m/s) from one cycle to the next per minute of PlayOn.
+
 ``--trace`` also writes the per-cycle records (JSON lines) for a closer look;
 each carries ``elected``, the Hero most of the side's agents elect in that
 cycle by the team's observer (None without a vote or an observer: no-comm,
@@ -52,6 +59,10 @@ from shared import keys
 from shared.schemas import GroundTruth, SchemaError, TeamAgreement, decode
 
 CYCLE_S = 0.02
+#: a standing player of each side this near the ball (m): the ball is contested
+CONTEST_M = 0.5
+#: a rise of the ball's speed above this from one cycle to the next (m/s) is a kick
+KICK_RISE_MPS = 1.0
 
 
 class TracingEvaluator(GameEvaluator):
@@ -151,6 +162,47 @@ def analyse(records: list[dict[str, Any]], side: str) -> dict[str, Any]:
     }
 
 
+def play_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """``contested_fraction``, ``longest_contest_s`` and ``kicks_per_min`` of the game (module docstring).
+
+    Only cycles with a record of both sides count; a gap in the cycles ends
+    a contest and is not a kick.
+    """
+    by_side: dict[str, dict[int, dict[str, Any]]] = defaultdict(dict)
+    for r in records:
+        by_side[r["side"]][r["cycle"]] = r
+    cycles = sorted(set(by_side["left"]) & set(by_side["right"]))
+    if not cycles:
+        return {"contested_fraction": None, "longest_contest_s": None, "kicks_per_min": None, "cycles": 0}
+
+    def nearest(r: dict[str, Any]) -> float:
+        bx, by = r["ball"]
+        return min((math.hypot(bx - p[1], by - p[2]) for p in r["players"] if not p[5]), default=math.inf)
+
+    contested = run_len = longest = kicks = 0
+    prev_cycle, prev_speed = None, None
+    for c in cycles:
+        left, right = by_side["left"][c], by_side["right"][c]
+        consecutive = prev_cycle is not None and c == prev_cycle + 1
+        if nearest(left) < CONTEST_M and nearest(right) < CONTEST_M:
+            contested += 1
+            run_len = run_len + 1 if consecutive else 1
+            longest = max(longest, run_len)
+        else:
+            run_len = 0
+        speed = math.hypot(*left["ball_v"])
+        if consecutive and speed - prev_speed > KICK_RISE_MPS:
+            kicks += 1
+        prev_cycle, prev_speed = c, speed
+    minutes = len(cycles) * CYCLE_S / 60.0
+    return {
+        "contested_fraction": round(contested / len(cycles), 4),
+        "longest_contest_s": round(longest * CYCLE_S, 3),
+        "kicks_per_min": round(kicks / minutes, 2),
+        "cycles": len(cycles),
+    }
+
+
 def run(argv: Sequence[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="apollo3d bench hero", description=__doc__.splitlines()[0])
     p.add_argument("--players", type=int, default=3)
@@ -199,7 +251,8 @@ def run(argv: Sequence[str] | None = None) -> None:
         with open(args.trace, "w") as f:
             for r in evaluator.records:
                 f.write(json.dumps(r) + "\n")
-    out = {"players": n, "seconds": args.seconds, "seed": args.seed, "sides": {}}
+    out = {"players": n, "seconds": args.seconds, "seed": args.seed, "play": play_stats(evaluator.records),
+           "sides": {}}
     for side in ("left", "right"):
         team = summary["teams"][side]
         out["sides"][side] = {"profile": team["profile"], "goals": team["goals"], "hero": team["hero"],

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from bench.hero import TracingEvaluator
+from bench.hero import TracingEvaluator, play_stats
 from shared.schemas import AgentTruth, GroundTruth, TeamAgreement
 
 
@@ -32,3 +32,27 @@ def test_records_carry_the_majority_elected_hero_per_side():
     assert by[(1, "left")]["by_agent"] == {}
     assert by[(2, "left")]["by_agent"] == {1: 2, 2: 2, 3: 3, 4: 2, 5: 0}
     assert by[(3, "right")]["by_agent"] == {1: 0}
+
+
+def _record(cycle, side, ball, ball_v, players):
+    return {"cycle": cycle, "side": side, "reason": "single", "heroes": [], "elected": None, "by_agent": {},
+            "ball": list(ball), "ball_v": list(ball_v),
+            "players": [[u, x, y, 0.0, 0.0, fallen] for u, x, y, fallen in players]}
+
+
+def test_play_stats_count_contested_cycles_their_longest_run_and_kicks():
+    records = []
+    for c in range(1, 51):  # 1 s of play
+        contested = 10 <= c < 20 or 30 <= c < 35  # 0.2 s, then 0.1 s
+        right_x = 0.3 if contested else 2.0
+        speed = 5.0 if c in (25, 40) else 0.0  # two kicks (the speed rises, then drops back)
+        records.append(_record(c, "left", (0.0, 0.0), (speed, 0.0), [(2, -0.3, 0.0, False)]))
+        records.append(_record(c, "right", (0.0, 0.0), (speed, 0.0), [(2, right_x, 0.0, False)]))
+    s = play_stats(records)
+    assert s["cycles"] == 50 and s["contested_fraction"] == 0.3
+    assert s["longest_contest_s"] == 0.2
+    assert s["kicks_per_min"] == 120.0
+    # a fallen player next to the ball does not contest it; no records, no figures
+    fallen = [dict(r, players=[[2, 0.3, 0.0, 0.0, 0.0, True]]) if r["side"] == "right" else r for r in records]
+    assert play_stats(fallen)["contested_fraction"] == 0.0
+    assert play_stats([])["contested_fraction"] is None
