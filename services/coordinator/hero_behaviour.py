@@ -47,8 +47,9 @@ The escape kick (a contested ball)
 ----------------------------------
 Dribbling into an opponent who stands at the ball is a scrum: two Heroes
 push the ball between them, neither gets it into a kick window facing a
-free lane, and the ball crawls for tens of seconds (a traced 60 s game had
-one of 17 s). So when an opponent is within ``press_radius_m`` of the ball
+free lane, and the ball crawls (in a traced 60 s game one Hero held the
+ball 0.14 m from its feet against the other for 17 s while it moved 3 m).
+So when an opponent is within ``press_radius_m`` of the ball
 and the kick at the target is not on (its lane blocked, or the goal in
 dribbling range), a Hero with the ball in its kick window kicks it past the
 opponents instead (:func:`escape_direction`): the first of ``aim + d``, ``d``
