@@ -81,9 +81,14 @@ class TracingEvaluator(GameEvaluator):
         side = self.team_sides.get(agreement.team)
         if side is None:
             return
-        votes = [h for h in agreement.hero_by_agent.values() if h]
+        try:
+            by_agent = dict(sorted((int(u), int(h)) for u, h in agreement.hero_by_agent.items()))
+        except ValueError:
+            raise SchemaError(f"listener keys must be unums, got {sorted(agreement.hero_by_agent)}",
+                              "team_agreement.hero_by_agent") from None
+        votes = [h for h in by_agent.values() if h]
         self.elected[side] = max(sorted(set(votes)), key=votes.count) if votes else None
-        self.by_agent[side] = {int(u): int(h) for u, h in sorted(agreement.hero_by_agent.items(), key=lambda i: int(i[0]))}
+        self.by_agent[side] = by_agent
 
     def on_truth(self, truth: GroundTruth) -> None:
         new_playon = truth.play_mode == "PlayOn" and truth.cycle not in self._truth

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import pytest
+
 from bench.hero import TracingEvaluator, play_stats
-from shared.schemas import AgentTruth, GroundTruth, TeamAgreement
+from shared.schemas import AgentTruth, GroundTruth, SchemaError, TeamAgreement
 
 
 def _truth(cycle: int) -> GroundTruth:
@@ -32,6 +34,15 @@ def test_records_carry_the_majority_elected_hero_per_side():
     assert by[(1, "left")]["by_agent"] == {}
     assert by[(2, "left")]["by_agent"] == {1: 2, 2: 2, 3: 3, 4: 2, 5: 0}
     assert by[(3, "right")]["by_agent"] == {1: 0}
+
+
+def test_a_garbled_listener_key_is_a_schema_error_and_changes_nothing():
+    ev = TracingEvaluator()
+    ev.team_sides = {"A": "left"}
+    ev.on_agreement(TeamAgreement("A", 1, {"1": 2, "2": 2}))
+    with pytest.raises(SchemaError, match="hero_by_agent"):
+        ev.on_agreement(TeamAgreement("A", 2, {"1": 3, "x": 3}))
+    assert ev.elected["left"] == 2 and ev.by_agent["left"] == {1: 2, 2: 2}
 
 
 def _record(cycle, side, ball, ball_v, players):

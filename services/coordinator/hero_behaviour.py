@@ -177,29 +177,22 @@ def intercept_point(
 
 
 def lane_blocked(
-    ball: tuple[float, float], aim: float, opponents: Sequence[tuple[float, float]], length_m: float, half_width_m: float
+    ball: tuple[float, float], aim: float, opponents: Sequence[tuple[float, float]], length_m: float, half_width_m: float,
+    growth_per_m: float = 0.0, behind_m: float = 0.0,
 ) -> bool:
-    """An opponent within ``half_width_m`` of the first ``length_m`` of the ball's path along ``aim``."""
-    if not opponents:
+    """An opponent within the lane of the first ``length_m`` of the ball's path along ``aim``.
+
+    The lane's half width is ``half_width_m + growth_per_m * along`` at
+    ``along`` metres down the path (a constant ``half_width_m`` by default);
+    it starts ``behind_m`` behind the ball.
+    """
+    if len(opponents) == 0:
         return False
     rel = np.asarray(opponents, dtype=float).reshape(-1, 2) - np.asarray(ball)
     along = rel[:, 0] * math.cos(aim) + rel[:, 1] * math.sin(aim)
     across = -rel[:, 0] * math.sin(aim) + rel[:, 1] * math.cos(aim)
-    return bool(np.any((along > 0.0) & (along < length_m) & (np.abs(across) < half_width_m)))
-
-
-def _escape_lane_clear(
-    ball: tuple[float, float], direction: float, opponents: np.ndarray, p: HeroParams
-) -> bool:
-    """No opponent within the escape lane (``escape_lane_base_m + escape_lane_growth * along``) along ``direction``."""
-    if not len(opponents):
-        return True
-    rel = opponents - np.asarray(ball)
-    c, s = math.cos(direction), math.sin(direction)
-    along = rel[:, 0] * c + rel[:, 1] * s
-    across = np.abs(-rel[:, 0] * s + rel[:, 1] * c)
-    half = p.escape_lane_base_m + p.escape_lane_growth * np.maximum(along, 0.0)
-    return not bool(np.any((along > -0.05) & (along < p.kick_lane_length_m) & (across < half)))
+    half = half_width_m + growth_per_m * np.maximum(along, 0.0)
+    return bool(np.any((along > -behind_m) & (along < length_m) & (np.abs(across) < half)))
 
 
 def _stays_in_play(field: FieldModel, ball: tuple[float, float], direction: float, roll_m: float, margin: float) -> bool:
@@ -238,8 +231,9 @@ def escape_direction(
         direction = wrap_angle(aim + d)
         if abs(direction) > p.escape_max_heading_rad or abs(wrap_angle(direction - heading)) >= p.kick_max_angle_rad:
             continue
-        if _escape_lane_clear(ball, direction, opp, p) and _stays_in_play(
-                field, ball, direction, roll_m, p.escape_field_margin_m):
+        if not lane_blocked(ball, direction, opp, p.kick_lane_length_m, p.escape_lane_base_m,
+                            p.escape_lane_growth, behind_m=0.05) \
+                and _stays_in_play(field, ball, direction, roll_m, p.escape_field_margin_m):
             return direction
     return None
 
