@@ -12,10 +12,11 @@ Where the ball will be (the intercept)
 --------------------------------------
 A rolling ball slows as ``dv/dt = -k v``, so from ``b`` with velocity ``v``
 it is at ``b + v (1 - exp(-k t)) / k`` after ``t`` seconds. The Hero heads
-for that point at ``t`` = its walking time there, found by
-``intercept_iterations`` fixed-point steps ``t <- |p(t) - me| / walk_speed``
-(capped at ``intercept_max_s``): chasing a kicked ball it walks to where the
-ball stops instead of trailing behind it.
+for the point where it can first be when the ball is
+(:func:`shared.ball_roll.meeting_points`, looking ``intercept_max_s``
+ahead on a grid of ``intercept_step_s``): chasing a kicked ball it walks
+to where the ball stops instead of trailing behind it, and a ball rolling
+at it is met on its way.
 
 Aim, approach, kick
 -------------------
@@ -86,6 +87,7 @@ from typing import Sequence
 
 import numpy as np
 
+from shared import ball_roll
 from shared.field import FieldModel, wrap_angle
 from shared.schemas import Action, AgentId, Pose
 from services.coordinator.skeleton_behaviour import BehaviourParams, walk_to
@@ -127,7 +129,7 @@ class HeroParams:
     #: the ball's speed decay k (1/s), as the tracker's model and the server
     ball_decay_per_s: float = 1.05
     intercept_max_s: float = 4.0
-    intercept_iterations: int = 3
+    intercept_step_s: float = 0.05
     set_piece_distance_m: float = 2.0
     #: an opponent this near the ball presses the Hero: it kicks past the opponents rather than dribble
     press_radius_m: float = 1.2
@@ -149,6 +151,8 @@ class HeroParams:
             raise ValueError("HeroParams.kick_reach_min_m must be below kick_reach_max_m")
         if self.ball_decay_per_s <= 0.0:
             raise ValueError("HeroParams.ball_decay_per_s must be > 0")
+        if self.intercept_step_s <= 0.0:
+            raise ValueError("HeroParams.intercept_step_s must be > 0")
         if self.escape_step_rad <= 0.0:
             raise ValueError("HeroParams.escape_step_rad must be > 0")
         if not self.escape_max_heading_rad < math.pi / 2.0:
@@ -157,8 +161,8 @@ class HeroParams:
 
 def _rolled(ball: tuple[float, float], velocity: tuple[float, float], t: float, k: float) -> tuple[float, float]:
     """Where a ball rolling with ``velocity`` from ``ball`` is after ``t`` s (speed decay ``k``)."""
-    f = -math.expm1(-k * t) / k
-    return (ball[0] + velocity[0] * f, ball[1] + velocity[1] * f)
+    x, y = ball_roll.rolled(np.asarray(ball), np.asarray(velocity), t, k)
+    return (float(x), float(y))
 
 
 def intercept_point(
@@ -167,13 +171,9 @@ def intercept_point(
 ) -> tuple[float, float]:
     """Where the ball will be when a player at ``me`` walking at ``walk_speed_mps`` gets there (module docstring)."""
     p = p or HeroParams()
-    if not walk_speed_mps > 0.0:
-        raise ValueError(f"walk speed must be > 0 m/s, got {walk_speed_mps}")
-    point = ball
-    for _ in range(p.intercept_iterations):
-        t = min(math.hypot(point[0] - me[0], point[1] - me[1]) / walk_speed_mps, p.intercept_max_s)
-        point = _rolled(ball, velocity, t, p.ball_decay_per_s)
-    return point
+    (x, y), = ball_roll.meeting_points(np.asarray([me]), np.asarray(ball), np.asarray(velocity), walk_speed_mps,
+                                       p.ball_decay_per_s, p.intercept_max_s, p.intercept_step_s)
+    return (float(x), float(y))
 
 
 def lane_blocked(
