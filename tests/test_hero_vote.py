@@ -103,6 +103,30 @@ def test_a_player_behind_the_ball_beats_one_in_front_at_the_same_distance():
     assert choose_vote(behind, [front], BALL, FIELD).hero == 6
 
 
+def test_after_a_kick_the_vote_goes_to_the_player_the_ball_rolls_to():
+    # The kicker stands just behind the ball it sent off at 5 m/s toward +x (4.8 m roll); a forward
+    # waits 4.5 m ahead, a midfielder 2 m to the side the ball passes.
+    kicker, forward, mid = view(8, -0.3, 0.0), view(11, 4.5, 0.5), view(10, 2.0, 2.0)
+    kicked = BallView(0.0, 0.0, sd_m=0.05, vx=5.0, vy=0.0)
+    assert choose_vote(kicker, [forward, mid], kicked, FIELD, last_hero=8).hero == 11
+    # The control: the ball as it is now (the cost of sessions 1-6) keeps the kicker, who is nearest.
+    now = VoteParams(intercept_max_s=0.0)
+    assert choose_vote(kicker, [forward, mid], kicked, FIELD, last_hero=8, params=now).hero == 8
+    # A ball lying still is met where it lies: the meeting point changes nothing.
+    still = BallView(0.0, 0.0, sd_m=0.05)
+    assert hero_costs([kicker, forward, mid], still, FIELD) == hero_costs([kicker, forward, mid], still, FIELD,
+                                                                          params=now)
+
+
+def test_a_ball_rolling_past_a_player_goes_to_the_one_behind_its_path():
+    # The opponent's kick passes our striker (1 m beside its path) toward our defender 4 m down it:
+    # the striker would have to turn and chase it, the defender only steps in front of it.
+    striker, defender = view(10, 0.3, 1.0), view(4, -4.0, 0.2)
+    pass_by = BallView(0.0, 0.0, sd_m=0.05, vx=-5.0, vy=0.0)
+    assert choose_vote(striker, [defender], pass_by, FIELD).hero == 4
+    assert choose_vote(striker, [defender], pass_by, FIELD, params=VoteParams(intercept_max_s=0.0)).hero == 10
+
+
 def test_goalie_stays_out_of_the_vote_outside_its_area():
     goalie = view(1, -9.6, 0.0, 0.0, sees_ball=True)
     far = view(7, 0.0, 0.0, 0.0, sees_ball=True)
@@ -285,6 +309,13 @@ def test_views_from_the_schemas():
     ball = BallView.from_estimate(BallEstimate(1.0, 2.0, cov=cov, age_s=0.5))
     assert ball.sd_m == pytest.approx(math.sqrt(0.065)) and ball.age_s == 0.5
     assert BallView.from_estimate(BallEstimate(1.0, 2.0)).sd_m is None
+    assert BallView.from_estimate(BallEstimate(1.0, 2.0, vx=0.5, vy=-1.5)).velocity == (0.5, -1.5)
+    with pytest.raises(VoteError, match="velocity"):
+        BallView(0.0, 0.0, vx=math.nan)
+    with pytest.raises(VoteError, match="intercept_step_s"):
+        VoteParams(intercept_step_s=0.0)
+    with pytest.raises(VoteError, match="ball_decay_per_s"):
+        VoteParams(ball_decay_per_s=0.0)
 
 
 # --- the nearest profile and the stateful election --------------------------------------------------

@@ -10,9 +10,14 @@ Frame: the team frame (own goal at negative x), metres, seconds, radians.
 
 Cost (the paper's six criteria)
 -------------------------------
-``target`` is the point the ball is played to (the opponent goal's centre);
-``u`` the unit vector from the ball to it; the approach point
-``P = ball - r u`` lies ``r = approach_m`` behind the ball. A player at
+``ball`` is where the candidate meets the ball (:func:`shared.ball_roll.meeting_points`
+at ``walk_speed_mps``, from the voter's ball velocity): a ball lying still
+is met where it lies, a rolling one where it will be when the candidate
+gets there, so after a kick the vote goes at once to the player the ball
+rolls to, not to the kicker it is rolling away from nor to a player it
+passes on its way. ``target`` is the point the ball is played to (the
+opponent goal's centre); ``u`` the unit vector from that ball to it; the
+approach point ``P = ball - r u`` lies ``r = approach_m`` behind the ball. A player at
 ``A`` with heading ``theta`` (unknown heading: assumed to face the ball, as
 formation players do) needs::
 
@@ -82,6 +87,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from shared import ball_roll
 from shared.field import FieldModel
 from shared.schemas import BallEstimate, PlayerEstimate, Pose, TeamReport
 from shared.team_message import WEIGHT_LEVELS
@@ -142,17 +148,23 @@ class VoteParams:
     #: a vote cast on a ball this far from the team's latest one counts exp(-1/2) as much (0: no discount)
     moved_ball_sd_m: float = 0.5
     tie_tolerance: float = 1e-9
+    #: the rolling ball (:mod:`shared.ball_roll`): speed decay (1/s), the longest look ahead (s; 0: the
+    #: ball as it is now, the cost of sessions 1-6) and its time step (s)
+    ball_decay_per_s: float = 1.05
+    intercept_max_s: float = 4.0
+    intercept_step_s: float = 0.05
 
     def __post_init__(self) -> None:
         for name in (
             "walk_speed_mps", "turn_speed_rps", "ball_half_life_s", "ball_sd_ref_m",
-            "report_half_life_s", "margin_scale_s", "half_life_s", "max_age_s",
+            "report_half_life_s", "margin_scale_s", "half_life_s", "max_age_s", "ball_decay_per_s",
+            "intercept_step_s",
         ):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise VoteError(f"{name} must be > 0, got {v}")
         for name in ("approach_m", "get_up_s", "unseen_ball_penalty_s", "hero_bonus_s",
-                     "goalie_area_margin_m", "tie_tolerance", "moved_ball_sd_m"):
+                     "goalie_area_margin_m", "tie_tolerance", "moved_ball_sd_m", "intercept_max_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise VoteError(f"{name} must be >= 0, got {v}")
@@ -220,16 +232,20 @@ class PlayerView:
 
 @dataclass(frozen=True)
 class BallView:
-    """The voter's ball: position (m), age (s), position sd (m; None when the tracker gave no covariance)."""
+    """The voter's ball: position (m), age (s), position sd (m; None when the tracker gave no covariance), velocity (m/s)."""
 
     x: float
     y: float
     age_s: float = 0.0
     sd_m: float | None = None
+    vx: float = 0.0
+    vy: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.x) and math.isfinite(self.y)):
             raise VoteError(f"ball position must be finite, got ({self.x}, {self.y})")
+        if not (math.isfinite(self.vx) and math.isfinite(self.vy)):
+            raise VoteError(f"ball velocity must be finite, got ({self.vx}, {self.vy})")
         if not (math.isfinite(self.age_s) and self.age_s >= 0.0):
             raise VoteError(f"ball age must be >= 0 s, got {self.age_s}")
         if self.sd_m is not None and not (math.isfinite(self.sd_m) and self.sd_m >= 0.0):
@@ -241,11 +257,15 @@ class BallView:
         sd = None
         if len(ball.cov) >= 6:
             sd = math.sqrt(max((ball.cov[0] + ball.cov[5]) / 2.0, 0.0))
-        return cls(ball.x, ball.y, ball.age_s, sd)
+        return cls(ball.x, ball.y, ball.age_s, sd, ball.vx, ball.vy)
 
     @property
     def xy(self) -> tuple[float, float]:
         return (self.x, self.y)
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        return (self.vx, self.vy)
 
 
 @dataclass(frozen=True)
@@ -281,26 +301,30 @@ def times_to_ball(
     target_xy: Sequence[float],
     params: VoteParams | None = None,
 ) -> np.ndarray:
-    """Vectorized :func:`time_to_ball`: ``xy`` (N, 2); ``theta`` (N,), NaN = faces the ball; ``fallen`` (N,)."""
+    """Vectorized :func:`time_to_ball`: ``xy`` (N, 2); ``theta`` (N,), NaN = faces the ball; ``fallen`` (N,).
+
+    ``ball_xy``: one ball (2,) for every candidate, or one per candidate (N, 2)
+    (each one's meeting point with a rolling ball).
+    """
     p = params or _DEFAULT
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     theta = np.asarray(theta, dtype=float).reshape(-1)
     fallen = np.asarray(fallen, dtype=bool).reshape(-1)
-    ball = np.asarray(ball_xy, dtype=float).reshape(2)
+    ball = np.broadcast_to(np.asarray(ball_xy, dtype=float), xy.shape)
     target = np.asarray(target_xy, dtype=float).reshape(2)
     if not (np.all(np.isfinite(xy)) and np.all(np.isfinite(ball)) and np.all(np.isfinite(target))):
         raise VoteError("positions, ball and target must be finite")
     to_target = target - ball
-    dist_target = float(np.hypot(*to_target))
-    u = to_target / dist_target if dist_target > 1e-9 else np.array([1.0, 0.0])
-    aim = math.atan2(u[1], u[0])
+    dist_target = np.hypot(to_target[:, 0], to_target[:, 1])[:, None]
+    u = np.where(dist_target > 1e-9, to_target / np.maximum(dist_target, 1e-12), np.array([1.0, 0.0]))
+    aim = np.arctan2(u[:, 1], u[:, 0])
     r = p.approach_m
     approach = ball - r * u
 
     a = xy - ball  # ball -> player
     da = np.hypot(a[:, 0], a[:, 1])
     # phi: angle between a and -u (0 = straight behind the ball).
-    cos_phi = np.clip((a @ -u) / np.maximum(da, 1e-12), -1.0, 1.0)
+    cos_phi = np.clip(np.einsum("ij,ij->i", a, -u) / np.maximum(da, 1e-12), -1.0, 1.0)
     phi = np.arccos(cos_phi)
     alpha = np.arccos(np.clip(r / np.maximum(da, 1e-12), -1.0, 1.0))
     around = (da > r) & (phi > alpha)
@@ -313,7 +337,7 @@ def times_to_ball(
     # First leg direction: straight at P, or along the tangent to the circle on P's side.
     straight_dir = np.arctan2(to_p[:, 1], to_p[:, 0])
     angle_a = np.arctan2(a[:, 1], a[:, 0])
-    angle_p = math.atan2(-u[1], -u[0])
+    angle_p = np.arctan2(-u[:, 1], -u[:, 0])
     side = np.sign(_wrap(angle_p - angle_a))  # the way round to P: +1 counter-clockwise
     side = np.where(side == 0.0, 1.0, side)
     tangent_point_angle = angle_a + side * alpha
@@ -365,11 +389,14 @@ def hero_costs(
     if not candidates:
         return {}
     target = (field.opponent_goal_x, 0.0) if target_xy is None else target_xy
+    xy = np.array([[c.x, c.y] for c in candidates])
+    met = ball_roll.meeting_points(xy, np.array(ball.xy), np.array(ball.velocity), p.walk_speed_mps,
+                                   p.ball_decay_per_s, p.intercept_max_s, p.intercept_step_s)
     times = times_to_ball(
-        np.array([[c.x, c.y] for c in candidates]),
+        xy,
         np.array([math.nan if c.theta is None else c.theta for c in candidates]),
         np.array([c.fallen for c in candidates]),
-        ball.xy, target, p,
+        met, target, p,
     )
     goalie_may_play = _ball_in_goalie_area(ball.xy, field, p.goalie_area_margin_m)
     costs = {}
