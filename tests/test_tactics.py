@@ -250,6 +250,19 @@ def test_voting_follows_the_team_tally_not_the_own_opinion():
     assert d.target is not None
 
 
+def test_the_vote_uses_the_tracker_s_ball_velocity_to_hand_a_kicked_ball_on():
+    # Player 8 has just kicked the ball toward +x at 5 m/s; its forward 11 stands 4.5 m down the path.
+    me = agent(8)
+    forward = PlayerEstimate("Apollo3D", 11, True, 4.5, 0.5)
+    t = Tactician(me, FIELD, profile="no-comm")
+    kicked = t.step(percept(me), pose(me, -0.3, 0.0, 0.0), world(me, (0.0, 0.0), [forward], vx=5.0), [])
+    assert kicked.vote.hero == 11 and kicked.role != Role.HERO
+    # The control: the same ball lying still is the kicker's.
+    still = Tactician(me, FIELD, profile="no-comm").step(percept(me), pose(me, -0.3, 0.0, 0.0),
+                                                         world(me, (0.0, 0.0), [forward]), [])
+    assert still.vote.hero == 8 and still.role == Role.HERO
+
+
 def test_nearest_profile_ignores_votes():
     me = agent(5)
     ball = (0.0, 0.0)
