@@ -22,6 +22,16 @@ of stdout), per side:
     cosine between velocity and the direction to the ball of the standing
     player nearest the ball; for the multi-Hero cycles the median distance
     of the second Hero.
+``first_to_ball``
+    ``fraction``: the share of the side's PlayOn cycles in which the field
+    player that can first be where the ball is (standing, not the goalie,
+    earliest meeting at the rule's ``walk_speed_mps`` with the ball's decay,
+    :func:`shared.ball_roll.meeting_points`) acts as Hero; ``rolling_fraction``
+    the same over the cycles with the ball rolling faster than
+    ``ROLLING_MPS`` (0.2 m/s), where that player and the nearest one differ
+    most; ``cycles`` and ``rolling_cycles`` their counts. A yardstick
+    beside the rule, which counts the nearest player: it says whether the
+    team sends the player that gets there first.
 
 And for the game (``play``, from the same records): ``contested_fraction``,
 the share of PlayOn cycles with a standing player of each side within
@@ -54,15 +64,19 @@ from typing import Any, Sequence
 import numpy as np
 
 import deploy.game as game
-from deploy.evaluation import GameEvaluator
+from deploy.evaluation import GameEvaluator, HeroRule
 from shared import keys
+from shared.ball_roll import meeting_points
 from shared.schemas import GroundTruth, SchemaError, TeamAgreement, decode
+from services.coordinator.hero_vote import GOALIE_UNUM
 
 CYCLE_S = 0.02
 #: a standing player of each side this near the ball (m): the ball is contested
 CONTEST_M = 0.5
 #: a rise of the ball's speed above this from one cycle to the next (m/s) is a kick
 KICK_RISE_MPS = 1.0
+#: a ball faster than this (m/s) is rolling, for first_to_ball's rolling_fraction
+ROLLING_MPS = 0.2
 
 
 class TracingEvaluator(GameEvaluator):
@@ -148,6 +162,30 @@ def _runs(records: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     }
 
 
+def _first_to_ball(records: list[dict[str, Any]], rule: HeroRule = HeroRule()) -> dict[str, Any]:
+    """The ``first_to_ball`` figures of one side's records (module docstring)."""
+    hits = cycles = rolling_hits = rolling = 0
+    for r in records:
+        field_players = [p for p in r["players"] if not p[5] and p[0] != GOALIE_UNUM]
+        if not field_players:
+            continue
+        xy = np.array([[p[1], p[2]] for p in field_players])
+        ball, v = np.array(r["ball"], dtype=float), np.array(r["ball_v"], dtype=float)
+        met = meeting_points(xy, ball, v, rule.walk_speed_mps, rule.ball_decay_per_s, rule.intercept_max_s)
+        first = field_players[int(np.argmin(np.hypot(*(met - xy).T)))][0]
+        hit = int(first in r["heroes"])
+        cycles += 1
+        hits += hit
+        if math.hypot(*v) > ROLLING_MPS:
+            rolling += 1
+            rolling_hits += hit
+    return {
+        "fraction": round(hits / cycles, 4) if cycles else None,
+        "rolling_fraction": round(rolling_hits / rolling, 4) if rolling else None,
+        "cycles": cycles, "rolling_cycles": rolling,
+    }
+
+
 def analyse(records: list[dict[str, Any]], side: str) -> dict[str, Any]:
     """The ``runs`` and ``nearest`` figures of ``side`` (module docstring)."""
     mine = [r for r in records if r["side"] == side]
@@ -164,6 +202,7 @@ def analyse(records: list[dict[str, Any]], side: str) -> dict[str, Any]:
             "zero_hero": _nearest_stats(zero),
             "multi_hero_second_distance_m": round(float(np.median(second)), 3) if second else None,
         },
+        "first_to_ball": _first_to_ball(mine),
     }
 
 

@@ -67,3 +67,24 @@ def test_play_stats_count_contested_cycles_their_longest_run_and_kicks():
     fallen = [dict(r, players=[[2, 0.3, 0.0, 0.0, 0.0, True]]) if r["side"] == "right" else r for r in records]
     assert play_stats(fallen)["contested_fraction"] == 0.0
     assert play_stats([])["contested_fraction"] is None
+
+
+def test_first_to_ball_counts_whether_the_player_the_ball_rolls_to_acts_as_hero():
+    from bench.hero import analyse
+    # The ball rolls at 5 m/s toward +x from the kicker (8, beside it); the forward (11) waits down its path,
+    # the goalie (1) stands nearer the ball's stop than anyone but is never the one.
+    players = [(8, -0.3, 0.0, False), (11, 4.0, 0.3, False), (1, 4.6, 0.0, False)]
+    rolling = [_record(c, "left", (0.0, 0.0), (5.0, 0.0), players) for c in range(1, 5)]
+    for r, heroes in zip(rolling, ([11], [8], [8, 11], [])):
+        r["heroes"] = heroes
+    still = _record(5, "left", (0.0, 0.0), (0.0, 0.0), players)  # lying still: the kicker is first
+    still["heroes"] = [8]
+    fig = analyse([*rolling, still], "left")["first_to_ball"]
+    assert fig == {"fraction": 0.6, "rolling_fraction": 0.5, "cycles": 5, "rolling_cycles": 4}
+    # The forward fallen and the kicker going: the kicker is the first standing field player.
+    down = [dict(r, heroes=[8], players=[[11, 4.0, 0.3, 0.0, 0.0, True], *r["players"][:1], *r["players"][2:]])
+            for r in rolling]
+    assert analyse(down, "left")["first_to_ball"]["rolling_fraction"] == 1.0
+    assert analyse([dict(r, heroes=[8]) for r in rolling], "left")["first_to_ball"]["rolling_fraction"] == 0.0
+    assert analyse([], "left")["first_to_ball"] == {"fraction": None, "rolling_fraction": None, "cycles": 0,
+                                                    "rolling_cycles": 0}
