@@ -255,6 +255,24 @@ def test_the_coordinator_marks_an_old_pose_stale_and_stops_waiting_for_a_silent_
     assert coord._wait_s(coord._poses, 105) == 0.0
 
 
+def test_the_coordinator_drops_a_non_finite_ball_estimate_counts_it_and_keeps_the_rest():
+    import asyncio
+    import math as _math
+
+    from shared.schemas import AgentId, BallEstimate, PlayerEstimate, WorldModel
+
+    coord = CoordinatorService(CoordinatorSettings(unum=2))
+    me = AgentId("Apollo3D", 2, "left")
+    mate = PlayerEstimate("Apollo3D", 3, True, 1.0, 1.0)
+    coord._on_world(WorldModel(me, 100, ball=BallEstimate(0.0, 0.0, _math.nan, 0.0), players=[mate]))
+    coord._on_world(WorldModel(me, 101, ball=BallEstimate(0.5, 0.0, 1.0, 0.0), players=[mate]))
+    garbled, _ = asyncio.run(coord._worlds.wait_for(100, 0.0))
+    good, _ = asyncio.run(coord._worlds.wait_for(101, 0.0))
+    assert garbled.ball is None and garbled.players == [mate]
+    assert good.ball is not None and good.ball.vx == 1.0
+    assert coord.counters["bad_estimates"] == 1
+
+
 # --- the soak's figures ---------------------------------------------------------------------------
 
 

@@ -24,6 +24,7 @@ restarted localizer starts from there.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, replace
 
 from shared import keys
@@ -87,6 +88,21 @@ class CoordinatorService(Service):
         self._tactician: Tactician | None = None
         self._last_vote = None
         self._last_proposal = None
+
+    def _on_world(self, world: WorldModel) -> None:
+        """Keep ``world``; a ball with a non-finite position or velocity (a garbled estimate) is dropped and counted.
+
+        The vote and the Hero compute with the ball's position and velocity
+        (:class:`~services.coordinator.hero_vote.BallView` refuses NaN): the
+        agent plays on as if it did not know the ball this cycle.
+        """
+        b = world.ball
+        if b is not None and not all(math.isfinite(v) for v in (b.x, b.y, b.vx, b.vy)):
+            self.count("bad_estimates")
+            self.errors.warning("world", "dropped a ball estimate that is not finite",
+                                ball=[b.x, b.y, b.vx, b.vy])
+            world = replace(world, ball=None)
+        self._worlds.put(world)
 
     def _channel_for(self, percept: Percept) -> TeamChannelAgent:
         if self._channel is None or self._channel.agent != percept.agent:
@@ -191,7 +207,7 @@ class CoordinatorService(Service):
         self.reports_pub = self.publisher(keys.reports(s.team, s.unum))
         self.subscribe(keys.hear(s.team, s.unum), Hear, self._on_hear)
         self.subscribe(keys.pose(s.team, s.unum), Pose, self._poses.put)
-        self.subscribe(keys.world(s.team, s.unum), WorldModel, self._worlds.put)
+        self.subscribe(keys.world(s.team, s.unum), WorldModel, self._on_world)
         # A restarted localizer asks for the agent's last pose to start from (warm restart).
         self.answer(keys.pose_last(s.team, s.unum), lambda: self._poses.latest)
         percepts = self.subscribe(keys.percept(s.team, s.unum), Percept, maxsize=64)
