@@ -27,7 +27,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rolled", "meeting_points"]
+__all__ = ["BALL_DECAY_PER_S", "rolled", "meeting_points"]
+
+#: the ball's speed decay k (1/s) the agents assume: the real server's, fitted (the embedded server uses it too)
+BALL_DECAY_PER_S = 1.05
 
 
 def rolled(ball: np.ndarray, velocity: np.ndarray, t: np.ndarray | float, decay_per_s: float) -> np.ndarray:

@@ -127,7 +127,7 @@ class HeroParams:
     dribble_lateral_m: float = 0.12
     dribble_reach_m: float = 0.6
     #: the ball's speed decay k (1/s), as the tracker's model and the server
-    ball_decay_per_s: float = 1.05
+    ball_decay_per_s: float = ball_roll.BALL_DECAY_PER_S
     intercept_max_s: float = 4.0
     intercept_step_s: float = 0.05
     set_piece_distance_m: float = 2.0

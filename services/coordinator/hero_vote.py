@@ -150,7 +150,7 @@ class VoteParams:
     tie_tolerance: float = 1e-9
     #: the rolling ball (:mod:`shared.ball_roll`): speed decay (1/s), the longest look ahead (s; 0: the
     #: ball as it is now, the cost of sessions 1-6) and its time step (s)
-    ball_decay_per_s: float = 1.05
+    ball_decay_per_s: float = ball_roll.BALL_DECAY_PER_S
     intercept_max_s: float = 4.0
     intercept_step_s: float = 0.05
 
