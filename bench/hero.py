@@ -26,12 +26,14 @@ of stdout), per side:
     ``fraction``: the share of the side's PlayOn cycles in which the field
     player that can first be where the ball is (standing, not the goalie,
     earliest meeting at the rule's ``walk_speed_mps`` with the ball's decay,
-    :func:`shared.ball_roll.meeting_points`) acts as Hero; ``rolling_fraction``
+    :func:`deploy.evaluation.meeting_times`) acts as Hero; ``rolling_fraction``
     the same over the cycles with the ball rolling faster than
     ``ROLLING_MPS`` (0.2 m/s), where that player and the nearest one differ
     most; ``cycles`` and ``rolling_cycles`` their counts. A yardstick
-    beside the rule, which counts the nearest player: it says whether the
-    team sends the player that gets there first.
+    beside the rule: it says whether the team sends the player that gets
+    there first, whether or not another one goes too (the rule's 4a counts
+    that player, the goalie included, only when the nearest one is not
+    going for the ball).
 
 And for the game (``play``, from the same records): ``contested_fraction``,
 the share of PlayOn cycles with a standing player of each side within
@@ -64,9 +66,8 @@ from typing import Any, Sequence
 import numpy as np
 
 import deploy.game as game
-from deploy.evaluation import GameEvaluator, HeroRule
+from deploy.evaluation import GameEvaluator, HeroRule, meeting_times
 from shared import keys
-from shared.ball_roll import meeting_points
 from shared.schemas import GroundTruth, SchemaError, TeamAgreement, decode
 from services.coordinator.hero_vote import GOALIE_UNUM
 
@@ -171,8 +172,7 @@ def _first_to_ball(records: list[dict[str, Any]], rule: HeroRule = HeroRule()) -
             continue
         xy = np.array([[p[1], p[2]] for p in field_players])
         ball, v = np.array(r["ball"], dtype=float), np.array(r["ball_v"], dtype=float)
-        met = meeting_points(xy, ball, v, rule.walk_speed_mps, rule.ball_decay_per_s, rule.intercept_max_s)
-        first = field_players[int(np.argmin(np.hypot(*(met - xy).T)))][0]
+        first = field_players[int(np.argmin(meeting_times(xy, ball, v, rule)))][0]
         hit = int(first in r["heroes"])
         cycles += 1
         hits += hit

@@ -36,18 +36,30 @@ one does when it
    from the opponent goal's centre, at where the ball will stop
    (``ball + v / k``, ``k = ball_decay_per_s`` = 1.05 /s, the server's), or
    at where it meets the rolling ball (``b(t) = ball + v (1 - exp(-k t)) /
-   k`` at the fixed point of ``t = |b(t) - player| / walk_speed_mps``, 0.7
-   m/s: a player cutting off a ball that rolls past it walks neither at the
-   ball nor at its rest point) -- ``cos > min_cos`` = 0.7, ~45 degrees;
+   k`` at the earliest ``t`` with ``|b(t) - player| <= walk_speed_mps t``,
+   0.7 m/s, :func:`shared.ball_roll.meeting_points`: a player cutting off a
+   ball that rolls past it walks neither at the ball nor at its rest point)
+   -- ``cos > min_cos`` = 0.7, ~45 degrees;
 4. is the side's standing player nearest the ball, within ``chase_m`` (6 m,
    a full kick's roll) and closing on it as in 3: the chase after a kick.
-   When the nearest player is not closing, the nearest one that is counts
-   instead, if it is at most ``chase_slack_m`` (1 m) farther: the vote may
-   rightly send a player from behind the ball rather than one just in front
-   of it, which must walk round the ball and turn (about a second, or 0.7 m
-   of walking), and a chaser 1 cm farther than a teammate walking sideways is
-   still the one going for the ball. ``single_hero_fraction_strict`` scores
-   the same cycles with ``chase_slack_m = 0`` (only the nearest counts).
+   When the nearest player is not closing, one other chaser counts instead:
+
+   a. the *first to the ball*, the standing player with the earliest
+      meeting time (as in 3), if it closes on the ball and is within
+      ``chase_m`` (``first_to_ball``): a kicked ball rolls away from the
+      nearest player, often the kicker, toward a teammate down its path,
+      and that teammate walking to where it will meet the ball is the one
+      going for it, however far it is from where the ball is now;
+   b. else the nearest one that closes, if it is at most ``chase_slack_m``
+      (1 m) farther: the vote may rightly send a player from behind the
+      ball rather than one just in front of it, which must walk round the
+      ball and turn (about a second, or 0.7 m of walking), and a chaser 1
+      cm farther than a teammate walking sideways is still the one going
+      for the ball.
+
+   ``single_hero_fraction_nearest_chase`` scores the same cycles without
+   4a (the rule of sessions 5-7), ``single_hero_fraction_strict`` without
+   4a and 4b (only the nearest counts, the rule of sessions 1-4).
 
 A formation player keeps at least 2.5 m from the ball (the coordinator's
 slots, :mod:`services.coordinator.formation`), so it is none of these unless
@@ -64,6 +76,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared import ball_roll
 from shared.schemas import EstimateLog, GroundTruth
 
 #: the server's cycle (s)
@@ -100,26 +113,27 @@ class HeroRule:
     near_ball_m: float = 1.0
     #: the walking speed (the server's top speed) at which a player meets a rolling ball
     walk_speed_mps: float = 0.7
-    intercept_iterations: int = 4
     intercept_max_s: float = 4.0
+    intercept_step_s: float = 0.05
     #: rule 4 also takes the nearest *closing* player when it is at most this much farther than the
     #: nearest one (0: only the nearest counts, the rule of sessions 1-4)
     chase_slack_m: float = 1.0
+    #: rule 4a: when the nearest player is not closing, the first to the ball counts if it closes
+    first_to_ball: bool = True
 
     def __post_init__(self) -> None:
         for name in ("approach_m", "chase_m", "doorstep_m", "approach_point_m", "min_speed_mps", "contact_m",
                      "kick_hold_s", "ball_decay_per_s", "near_ball_m", "walk_speed_mps", "intercept_max_s",
-                     "chase_slack_m"):
+                     "chase_slack_m", "intercept_step_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
         if not -1.0 <= self.min_cos <= 1.0:
             raise ValueError(f"min_cos must be in [-1, 1], got {self.min_cos}")
-        if self.walk_speed_mps <= 0.0 or self.ball_decay_per_s <= 0.0:
-            raise ValueError("walk_speed_mps and ball_decay_per_s must be > 0")
-        if isinstance(self.intercept_iterations, bool) or not isinstance(self.intercept_iterations, int) \
-                or self.intercept_iterations < 0:
-            raise ValueError(f"intercept_iterations must be an int >= 0, got {self.intercept_iterations!r}")
+        if self.walk_speed_mps <= 0.0 or self.ball_decay_per_s <= 0.0 or self.intercept_step_s <= 0.0:
+            raise ValueError("walk_speed_mps, ball_decay_per_s and intercept_step_s must be > 0")
+        if not isinstance(self.first_to_ball, bool):
+            raise ValueError(f"first_to_ball must be a bool, got {self.first_to_ball!r}")
 
 
 def _side_arrays(truth: GroundTruth, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -132,20 +146,24 @@ def _side_arrays(truth: GroundTruth, side: str) -> tuple[np.ndarray, np.ndarray,
     return unums, xy, v, fallen
 
 
+def meeting_times(xy: np.ndarray, ball: np.ndarray, ball_v: np.ndarray, rule: HeroRule = HeroRule()) -> np.ndarray:
+    """(n,): when each player at ``xy`` (n, 2), walking at ``rule.walk_speed_mps``, meets the rolling ball (s).
+
+    :func:`shared.ball_roll.meeting_times` with the rule's walk, decay and
+    look-ahead; ``intercept_max_s`` when it does not meet it that soon.
+    """
+    return ball_roll.meeting_times(xy, ball, ball_v, rule.walk_speed_mps, rule.ball_decay_per_s,
+                                   rule.intercept_max_s, rule.intercept_step_s)
+
+
 def meeting_points(xy: np.ndarray, ball: np.ndarray, ball_v: np.ndarray, rule: HeroRule = HeroRule()) -> np.ndarray:
     """(n, 2): where each player at ``xy`` (n, 2), walking at ``rule.walk_speed_mps``, meets the rolling ball.
 
     The ball slows as ``dv/dt = -k v``: after ``t`` s it is at ``ball + v (1 -
-    exp(-k t)) / k``. ``t`` is found by ``intercept_iterations`` fixed-point
-    steps ``t <- |b(t) - xy| / walk_speed`` from the ball where it is, capped
-    at ``intercept_max_s``. A ball lying still meets everyone where it lies.
+    exp(-k t)) / k``; ``t`` is :func:`meeting_times`. A ball lying still
+    meets everyone where it lies.
     """
-    k = rule.ball_decay_per_s
-    point = np.tile(np.asarray(ball, dtype=float), (len(xy), 1))
-    for _ in range(rule.intercept_iterations):
-        t = np.minimum(np.hypot(*(point - xy).T) / rule.walk_speed_mps, rule.intercept_max_s)
-        point = ball + np.outer(-np.expm1(-k * t) / k, ball_v)
-    return point
+    return ball_roll.rolled(ball, ball_v, meeting_times(xy, ball, ball_v, rule), rule.ball_decay_per_s)
 
 
 def _closing(xy: np.ndarray, v: np.ndarray, target: np.ndarray, rule: HeroRule) -> np.ndarray:
@@ -180,16 +198,22 @@ def acting_heroes(
     u = (goal - ball) / np.hypot(*(goal - ball))
     ball_v = np.array(truth.ball_velocity[:2], dtype=float)
     rest = ball + ball_v / rule.ball_decay_per_s
+    t_meet = meeting_times(xy, ball, ball_v, rule)
+    met = ball_roll.rolled(ball, ball_v, t_meet, rule.ball_decay_per_s)
     closing = (_closing(xy, v, ball, rule) | _closing(xy, v, ball - rule.approach_point_m * u, rule)
-               | _closing(xy, v, rest, rule) | _closing(xy, v, meeting_points(xy, ball, ball_v, rule), rule))
+               | _closing(xy, v, rest, rule) | _closing(xy, v, met, rule))
     standing = ~fallen
     touched = np.isin(unums, list(recent_touch))
     on_ball = (dist <= rule.contact_m) | (touched & (speed <= rule.min_speed_mps))
     acting = standing & (on_ball | (closing & (dist <= rule.approach_m)))
     if np.any(standing):
         nearest = np.flatnonzero(standing)[int(np.argmin(np.where(standing, dist, np.inf)[standing]))]
+        # the standing player with the earliest meeting (ties: the first in the truth's order of agents)
+        first = np.flatnonzero(standing)[int(np.argmin(t_meet[standing]))]
         if dist[nearest] <= rule.doorstep_m or (closing[nearest] and dist[nearest] <= rule.chase_m):
             acting[nearest] = True
+        elif rule.first_to_ball and closing[first] and dist[first] <= rule.chase_m:
+            acting[first] = True
         elif rule.chase_slack_m > 0.0:
             reach = min(rule.chase_m, dist[nearest] + rule.chase_slack_m)
             chasers = np.flatnonzero(standing & closing & (dist <= reach))
@@ -245,9 +269,13 @@ class GameEvaluator:
         #: per side: PlayOn cycles, cycles with exactly one acting Hero, summed players near the ball
         self.hero_cycles = {"left": 0, "right": 0}
         self.single_hero_cycles = {"left": 0, "right": 0}
-        #: the same under the strict rule (``chase_slack_m = 0``); None when the rule already is strict
-        self._strict_rule = dataclasses.replace(hero_rule, chase_slack_m=0.0) if hero_rule.chase_slack_m else None
-        self.single_hero_cycles_strict = {"left": 0, "right": 0}
+        #: the same under the rule's variants (module docstring): "strict" (only the nearest chases) and
+        #: "nearest_chase" (no first to the ball); a variant that is the rule itself is not scored again
+        self._variant_rules = {
+            "strict": dataclasses.replace(hero_rule, chase_slack_m=0.0, first_to_ball=False),
+            "nearest_chase": dataclasses.replace(hero_rule, first_to_ball=False),
+        }
+        self.single_hero_cycles_variant = {name: {"left": 0, "right": 0} for name in self._variant_rules}
         self.no_hero_cycles = {"left": 0, "right": 0}
         self.near_ball_sum = {"left": 0, "right": 0}
         #: per side: unum -> the last PlayOn cycle it was within ``contact_m`` of the ball (standing)
@@ -278,8 +306,9 @@ class GameEvaluator:
                 reason = hero_cycle_reason(truth, side, self.hero_rule, recent)
                 self.last_heroes[side] = (heroes, reason)
                 self.single_hero_cycles[side] += int(len(heroes) == 1)
-                strict = heroes if self._strict_rule is None else acting_heroes(truth, side, self._strict_rule, recent)
-                self.single_hero_cycles_strict[side] += int(len(strict) == 1)
+                for name, variant in self._variant_rules.items():
+                    same = heroes if variant == self.hero_rule else acting_heroes(truth, side, variant, recent)
+                    self.single_hero_cycles_variant[name][side] += int(len(same) == 1)
                 self.no_hero_cycles[side] += int(not heroes)
                 self.near_ball_sum[side] += players_near_ball(truth, side, self.hero_rule.near_ball_m)
                 self.hero_reasons[side][reason] += 1
@@ -337,8 +366,12 @@ class GameEvaluator:
         n = self.hero_cycles[side]
         return {
             "single_hero_fraction": round(self.single_hero_cycles[side] / n, 5) if n else None,
-            # rule 4 without its slack (only the nearest player chases): the figure of sessions 1-4
-            "single_hero_fraction_strict": round(self.single_hero_cycles_strict[side] / n, 5) if n else None,
+            # rule 4 without 4a and 4b (only the nearest player chases): the figure of sessions 1-4
+            "single_hero_fraction_strict": round(self.single_hero_cycles_variant["strict"][side] / n, 5)
+            if n else None,
+            # rule 4 without 4a (the first to the ball): the figure of sessions 5-7
+            "single_hero_fraction_nearest_chase": round(self.single_hero_cycles_variant["nearest_chase"][side] / n, 5)
+            if n else None,
             # the rest of the cycles: nobody on the ball, or several
             "no_hero_fraction": round(self.no_hero_cycles[side] / n, 5) if n else None,
             "multi_hero_fraction": round((n - self.single_hero_cycles[side] - self.no_hero_cycles[side]) / n, 5)

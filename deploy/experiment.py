@@ -10,7 +10,9 @@ even number of games every profile kicks off from both halves.
 Aggregation (:func:`aggregate`), per profile over every side it played
 (a self-play game gives two sides, counted as one game): ``goals_for`` /
 ``goals_against`` summed; ``single_hero_fraction`` (and beside it
-``single_hero_fraction_strict``, the rule without its chase slack),
+``single_hero_fraction_strict``, only the nearest player chasing, and
+``single_hero_fraction_nearest_chase``, the rule without the first to the
+ball: :mod:`deploy.evaluation`'s rule 4),
 ``mean_players_near_ball``, ``agreement_s`` averaged over the sides that
 have the figure (None when none has); ``role_conflicts`` summed (the
 observer's conflict onsets); ``games`` the number of games the profile played
@@ -55,7 +57,8 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str], ...] = (
     ("no-comm", "no-comm"),
 )
 #: averaged per profile; the rest of the figures are summed
-_AVERAGED = ("single_hero_fraction", "single_hero_fraction_strict", "mean_players_near_ball", "agreement_s")
+_AVERAGED = ("single_hero_fraction", "single_hero_fraction_strict", "single_hero_fraction_nearest_chase",
+             "mean_players_near_ball", "agreement_s")
 
 
 def parse_pairings(text: str) -> tuple[tuple[str, str], ...]:
@@ -106,6 +109,7 @@ def side_figures(summary: dict[str, Any], side: str) -> dict[str, Any]:
         "goals_against": int(teams.get(other, {}).get("goals", 0)),
         "single_hero_fraction": hero.get("single_hero_fraction"),
         "single_hero_fraction_strict": hero.get("single_hero_fraction_strict"),
+        "single_hero_fraction_nearest_chase": hero.get("single_hero_fraction_nearest_chase"),
         "mean_players_near_ball": hero.get("mean_players_near_ball"),
         "role_conflicts": hero.get("role_conflicts"),
         "agreement_s": hero.get("agreement_s"),
@@ -150,7 +154,7 @@ def aggregate(matches: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         figures["games"] = games[profile]
         out[profile] = {k: figures[k] for k in (
             "single_hero_fraction", "mean_players_near_ball", "role_conflicts", "agreement_s",
-            "goals_for", "goals_against", "games", "single_hero_fraction_strict",
+            "goals_for", "goals_against", "games", "single_hero_fraction_strict", "single_hero_fraction_nearest_chase",
         )}
     return out
 
@@ -197,11 +201,11 @@ async def run_hero_experiment(
 
 
 def print_table(result: dict[str, Any]) -> None:
-    cols = ("single_hero_fraction", "single_hero_fraction_strict", "mean_players_near_ball", "role_conflicts",
-            "agreement_s", "goals_for", "goals_against", "games")
-    print(f"{'profile':<9} " + " ".join(f"{c:>22}" for c in cols))
+    cols = ("single_hero_fraction", "single_hero_fraction_strict", "single_hero_fraction_nearest_chase",
+            "mean_players_near_ball", "role_conflicts", "agreement_s", "goals_for", "goals_against", "games")
+    print(f"{'profile':<9} " + " ".join(f"{c:>34}" for c in cols))
     for profile, fig in result["profiles"].items():
-        print(f"{profile:<9} " + " ".join(f"{str(fig[c]):>22}" for c in cols))
+        print(f"{profile:<9} " + " ".join(f"{str(fig[c]):>34}" for c in cols))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

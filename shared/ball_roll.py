@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["BALL_DECAY_PER_S", "rolled", "meeting_points"]
+__all__ = ["BALL_DECAY_PER_S", "rolled", "meeting_times", "meeting_points"]
 
 #: the ball's speed decay k (1/s) the agents assume: the real server's, fitted (the embedded server uses it too)
 BALL_DECAY_PER_S = 1.05
@@ -41,11 +41,14 @@ def rolled(ball: np.ndarray, velocity: np.ndarray, t: np.ndarray | float, decay_
     return np.asarray(ball, dtype=float) + np.multiply.outer(f, np.asarray(velocity, dtype=float))
 
 
-def meeting_points(
+def meeting_times(
     xy: np.ndarray, ball: np.ndarray, velocity: np.ndarray, walk_speed_mps: float, decay_per_s: float,
     max_s: float = 4.0, step_s: float = 0.05,
 ) -> np.ndarray:
-    """(n, 2): where each player at ``xy`` (n, 2) walking at ``walk_speed_mps`` meets the ball (module docstring)."""
+    """(n,): the time ``t*`` (s) at which each player at ``xy`` (n, 2) walking at ``walk_speed_mps`` meets the ball.
+
+    ``max_s`` when it does not within ``max_s`` (module docstring).
+    """
     if not walk_speed_mps > 0.0:
         raise ValueError(f"walk speed must be > 0 m/s, got {walk_speed_mps}")
     if not (max_s >= 0.0 and step_s > 0.0):
@@ -63,5 +66,13 @@ def meeting_points(
     rows = np.arange(len(xy))
     g0, g1 = gap[rows, prev], gap[rows, first]
     frac = np.where((first > 0) & (g1 > g0) & reached[rows, first], -g0 / np.where(g1 > g0, g1 - g0, 1.0), 1.0)
-    t_meet = t[prev] + np.clip(frac, 0.0, 1.0) * (t[first] - t[prev])
+    return t[prev] + np.clip(frac, 0.0, 1.0) * (t[first] - t[prev])
+
+
+def meeting_points(
+    xy: np.ndarray, ball: np.ndarray, velocity: np.ndarray, walk_speed_mps: float, decay_per_s: float,
+    max_s: float = 4.0, step_s: float = 0.05,
+) -> np.ndarray:
+    """(n, 2): where each player at ``xy`` (n, 2) walking at ``walk_speed_mps`` meets the ball (module docstring)."""
+    t_meet = meeting_times(xy, ball, velocity, walk_speed_mps, decay_per_s, max_s, step_s)
     return rolled(ball, velocity, t_meet, decay_per_s)

@@ -54,7 +54,7 @@ def test_cutting_off_a_ball_that_rolls_past_is_going_for_it():
     rolling = GroundTruth(cycle=1, sim_time_s=0.02, game_time_s=0.0, play_mode="PlayOn", ball=(0.0, 0.0, 0.04),
                           ball_velocity=(0.0, 2.0, 0.0), agents=[player(2, 0.5, 1.0, vx=-0.6)])
     assert acting_heroes(rolling, "left") == [2]
-    assert acting_heroes(rolling, "left", HeroRule(intercept_iterations=0)) == []  # the control: without it
+    assert acting_heroes(rolling, "left", HeroRule(intercept_max_s=0.0)) == []  # the control: without it
 
 
 def test_meeting_points_follow_the_ball_s_decay():
@@ -74,7 +74,22 @@ def test_meeting_points_follow_the_ball_s_decay():
     with pytest.raises(ValueError):
         HeroRule(walk_speed_mps=0.0)
     with pytest.raises(ValueError):
-        HeroRule(intercept_iterations=-1)
+        HeroRule(intercept_step_s=0.0)
+    with pytest.raises(ValueError, match="first_to_ball"):
+        HeroRule(first_to_ball=1)
+
+
+def test_meeting_points_do_not_swing_for_a_fast_ball_coming_at_the_player():
+    import numpy as np
+    from deploy.evaluation import meeting_points, meeting_times
+    # A 4 m/s ball rolls at a player 3 m ahead of it: they meet on its way, a little short of the player.
+    xy = np.array([[3.0, 0.0]])
+    t = meeting_times(xy, np.zeros(2), np.array([4.0, 0.0]))[0]
+    (mx, my), = meeting_points(xy, np.zeros(2), np.array([4.0, 0.0]))
+    rule = HeroRule()
+    assert 0.0 < t < 1.5 and my == pytest.approx(0.0)
+    assert mx == pytest.approx(4.0 * -np.expm1(-rule.ball_decay_per_s * t) / rule.ball_decay_per_s)
+    assert 3.0 - mx == pytest.approx(rule.walk_speed_mps * t, abs=0.05)  # it walked there in that time
 
 
 def test_walking_past_away_slowly_or_far_is_not_acting_as_hero():
@@ -104,6 +119,35 @@ def test_the_nearest_chaser_counts_when_a_nearer_teammate_walks_elsewhere():
     assert got["single_hero_fraction"] == pytest.approx(0.5) and got["single_hero_fraction_strict"] == 0.0
     with pytest.raises(ValueError, match="chase_slack_m"):
         HeroRule(chase_slack_m=-1.0)
+
+
+def rolling_truth(agents: list[AgentTruth], ball=(0.0, 0.0), ball_v=(0.0, 0.0), cycle: int = 1) -> GroundTruth:
+    return GroundTruth(cycle=cycle, sim_time_s=cycle * 0.02, game_time_s=0.0, play_mode="PlayOn",
+                       ball=(ball[0], ball[1], 0.04), ball_velocity=(ball_v[0], ball_v[1], 0.0), agents=agents)
+
+
+def test_the_first_to_a_kicked_ball_counts_when_the_nearest_watches_it_go():
+    # A kick: the ball leaves the kicker (2, 1 m behind it, standing still) at 4 m/s along +x and stops 3.8 m
+    # on. The forward 9, 3.5 m up the path and 2.5 m beyond the slack, walks back to meet it: it is first.
+    kick = [player(2, -1.0, 0.0), player(9, 3.5, 0.3, vx=-0.5)]
+    t = rolling_truth(kick, ball_v=(4.0, 0.0))
+    assert acting_heroes(t, "left") == [9]
+    assert acting_heroes(t, "left", HeroRule(first_to_ball=False)) == []  # the control: the rule of sessions 5-7
+    # The first to the ball walking elsewhere is nobody; a follower behind it that closes is not the first.
+    assert acting_heroes(rolling_truth([player(2, -1.0, 0.0), player(9, 3.5, 0.3, vy=0.5)], ball_v=(4.0, 0.0)),
+                         "left") == []
+    assert acting_heroes(rolling_truth([player(2, -1.0, 0.0), player(9, 3.5, 0.3), player(7, -3.5, 0.0, vx=0.6)],
+                                       ball_v=(4.0, 0.0)), "left") == []
+    # A still ball's first is the nearest: a chaser from 3 m beyond the slack is still nobody's Hero.
+    assert acting_heroes(rolling_truth([player(2, -1.5, 0.0), player(5, -3.0, 0.0, vx=0.5)]), "left") == []
+    # The nearest closing keeps it: one Hero, not two.
+    assert acting_heroes(rolling_truth([player(2, -1.0, 0.0, vx=0.6), player(9, 3.5, 0.3, vx=-0.5)],
+                                       ball_v=(4.0, 0.0)), "left") == [2]
+    ev = GameEvaluator()
+    ev.on_truth(t)
+    got = ev.hero_summary("left")
+    assert got["single_hero_fraction"] == 1.0
+    assert got["single_hero_fraction_nearest_chase"] == got["single_hero_fraction_strict"] == 0.0
 
 
 def test_a_player_on_the_ball_acts_as_hero_whatever_it_does():
@@ -202,7 +246,8 @@ def test_aggregation_sums_goals_and_averages_fractions_per_profile():
     assert v["role_conflicts"] == 4
     assert got["no-comm"] == {"single_hero_fraction": 0.4, "mean_players_near_ball": 2.2, "role_conflicts": 0,
                               "agreement_s": None, "goals_for": 0, "goals_against": 1, "games": 1,
-                              "single_hero_fraction_strict": None}  # the fake summaries leave it out
+                              "single_hero_fraction_strict": None,  # the fake summaries leave them out
+                              "single_hero_fraction_nearest_chase": None}
     assert got["nearest"]["role_conflicts"] == 7 and got["nearest"]["goals_for"] == 1
 
 
@@ -219,9 +264,10 @@ def test_one_tiny_experiment_runs_end_to_end(tmp_path):
     assert set(result) == {"profiles", "matches"}
     assert set(result["profiles"]) == {"voting", "no-comm"}
     for figures in result["profiles"].values():
-        # the keys, and beside them the figure under the strict rule
+        # the keys, and beside them the figures under the rule's variants
         assert set(figures) == {"single_hero_fraction", "mean_players_near_ball", "role_conflicts", "agreement_s",
-                                "goals_for", "goals_against", "games", "single_hero_fraction_strict"}
+                                "goals_for", "goals_against", "games", "single_hero_fraction_strict",
+                                "single_hero_fraction_nearest_chase"}
         assert figures["games"] == 1
     (match,) = result["matches"]
     assert (match["seed"], match["left_profile"], match["right_profile"]) == (0, "voting", "no-comm")
