@@ -27,7 +27,10 @@ one does when it
 1. is *on the ball*: within ``contact_m`` (0.35 m) of it (dribbling,
    blocking, lining up a kick), or it was within ``contact_m`` in the last
    ``kick_hold_s`` (0.7 s, longer than the 0.6 s kick motion) and stands
-   still (speed <= ``min_speed_mps``): it is kicking;
+   still (speed <= ``min_speed_mps``): it is kicking. Such a kicker whose
+   ball has left it (beyond ``contact_m``) counts only when no other player
+   acts (``kicker_yields``): the kick motion holds it still, so it is the
+   Hero until a teammate goes for the ball, and never a second one at it;
 2. is the side's standing player nearest the ball and within ``doorstep_m``
    (0.6 m): lining up behind it, going round it;
 3. *closes on* the ball within ``approach_m`` (2 m): faster than
@@ -58,8 +61,9 @@ one does when it
       for the ball.
 
    ``single_hero_fraction_nearest_chase`` scores the same cycles without
-   4a (the rule of sessions 5-7), ``single_hero_fraction_strict`` without
-   4a and 4b (only the nearest counts, the rule of sessions 1-4).
+   4a and with the kicker always counted (the rule of sessions 5-7),
+   ``single_hero_fraction_strict`` also without 4b (only the nearest
+   counts, the rule of sessions 1-4).
 
 A formation player keeps at least 2.5 m from the ball (the coordinator's
 slots, :mod:`services.coordinator.formation`), so it is none of these unless
@@ -120,6 +124,8 @@ class HeroRule:
     chase_slack_m: float = 1.0
     #: rule 4a: when the nearest player is not closing, the first to the ball counts if it closes
     first_to_ball: bool = True
+    #: rule 1: a kicker held still by its kick, its ball gone, counts only when no other player acts
+    kicker_yields: bool = True
 
     def __post_init__(self) -> None:
         for name in ("approach_m", "chase_m", "doorstep_m", "approach_point_m", "min_speed_mps", "contact_m",
@@ -132,8 +138,9 @@ class HeroRule:
             raise ValueError(f"min_cos must be in [-1, 1], got {self.min_cos}")
         if self.walk_speed_mps <= 0.0 or self.ball_decay_per_s <= 0.0 or self.intercept_step_s <= 0.0:
             raise ValueError("walk_speed_mps, ball_decay_per_s and intercept_step_s must be > 0")
-        if not isinstance(self.first_to_ball, bool):
-            raise ValueError(f"first_to_ball must be a bool, got {self.first_to_ball!r}")
+        for name in ("first_to_ball", "kicker_yields"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
 
 
 def _side_arrays(truth: GroundTruth, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -204,8 +211,10 @@ def acting_heroes(
                | _closing(xy, v, rest, rule) | _closing(xy, v, met, rule))
     standing = ~fallen
     touched = np.isin(unums, list(recent_touch))
-    on_ball = (dist <= rule.contact_m) | (touched & (speed <= rule.min_speed_mps))
-    acting = standing & (on_ball | (closing & (dist <= rule.approach_m)))
+    kicking = standing & touched & (speed <= rule.min_speed_mps) & (dist > rule.contact_m)
+    acting = standing & ((dist <= rule.contact_m) | (closing & (dist <= rule.approach_m)))
+    if not rule.kicker_yields:
+        acting |= kicking
     if np.any(standing):
         nearest = np.flatnonzero(standing)[int(np.argmin(np.where(standing, dist, np.inf)[standing]))]
         # the standing player with the earliest meeting (ties: the first in the truth's order of agents)
@@ -219,6 +228,8 @@ def acting_heroes(
             chasers = np.flatnonzero(standing & closing & (dist <= reach))
             if len(chasers):
                 acting[chasers[int(np.argmin(dist[chasers]))]] = True
+    if rule.kicker_yields and not np.any(acting):
+        acting = kicking
     return sorted(int(u) for u in unums[acting])
 
 
@@ -272,8 +283,8 @@ class GameEvaluator:
         #: the same under the rule's variants (module docstring): "strict" (only the nearest chases) and
         #: "nearest_chase" (no first to the ball); a variant that is the rule itself is not scored again
         self._variant_rules = {
-            "strict": dataclasses.replace(hero_rule, chase_slack_m=0.0, first_to_ball=False),
-            "nearest_chase": dataclasses.replace(hero_rule, first_to_ball=False),
+            "strict": dataclasses.replace(hero_rule, chase_slack_m=0.0, first_to_ball=False, kicker_yields=False),
+            "nearest_chase": dataclasses.replace(hero_rule, first_to_ball=False, kicker_yields=False),
         }
         self.single_hero_cycles_variant = {name: {"left": 0, "right": 0} for name in self._variant_rules}
         self.no_hero_cycles = {"left": 0, "right": 0}

@@ -167,6 +167,28 @@ def test_a_player_that_just_kicked_the_ball_away_still_acts_as_hero():
     assert got["breakdown"] == {"single": pytest.approx(2 / 3, abs=1e-5), "none:still": pytest.approx(1 / 3, abs=1e-5)}
 
 
+def test_a_kicker_held_by_its_kick_yields_to_a_teammate_going_for_the_ball():
+    ev = GameEvaluator()
+    ev.on_truth(truth([player(2, -0.2, 0.0), player(9, 3.0, 0.0)], cycle=1))  # 2 on the ball
+    # 0.2 s on the ball rolls at 4 m/s toward 9, which walks to meet it; 2 stands still in its kick motion.
+    kicked = rolling_truth([player(2, -0.2, 0.0), player(9, 3.0, 0.0, vx=-0.4)], ball=(0.8, 0.0), ball_v=(4.0, 0.0),
+                           cycle=11)
+    ev.on_truth(kicked)
+    assert ev.last_heroes["left"] == ([9], "single")
+    strict = GameEvaluator(HeroRule(kicker_yields=False))  # the control: the kicker counted too
+    strict.on_truth(truth([player(2, -0.2, 0.0), player(9, 3.0, 0.0)], cycle=1))
+    strict.on_truth(kicked)
+    assert strict.last_heroes["left"][0] == [2, 9]
+    # Nobody going for it yet: the kicker is the Hero.
+    ev.on_truth(rolling_truth([player(2, -0.2, 0.0), player(9, 3.0, 0.0)], ball=(1.0, 0.0), ball_v=(3.8, 0.0),
+                              cycle=12))
+    assert ev.last_heroes["left"] == ([2], "single")
+    # The rule of sessions 5-7 counts the kicker alone throughout (9 is 2.2 m out, beyond its slack): one Hero too.
+    assert ev.hero_summary("left")["single_hero_fraction_nearest_chase"] == 1.0
+    with pytest.raises(ValueError, match="kicker_yields"):
+        HeroRule(kicker_yields=None)
+
+
 def test_sides_are_counted_apart_and_near_ball_uses_1_m():
     t = truth([player(2, 0.3, 0.0), player(3, 0.9, 0.0), player(4, 1.2, 0.0),
                player(2, -0.3, 0.0, side="right")])
