@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -470,3 +471,78 @@ def test_the_new_behaviour_settings_refuse_bad_values():
     for bad in (-0.1, math.nan, math.inf):
         with pytest.raises(VoteError, match="moved_ball_sd_m"):
             VoteParams(moved_ball_sd_m=bad)
+
+
+# --- the pass ---------------------------------------------------------------------------------------
+def mate(unum, x, y):
+    return PlayerEstimate("Apollo3D", unum, True, x, y)
+
+
+def test_a_pressed_hero_passes_to_an_open_teammate_ahead_instead_of_kicking_past_the_opponent():
+    from services.coordinator.hero_behaviour import HeroParams
+    me = agent()
+    h = HeroParams()
+    ball, p = (0.0, 0.0), pose(me, -0.2, 0.0, 0.0)
+    presser = PlayerEstimate("Other", 9, False, 0.5, 0.0)
+    forward = mate(9, 2.5, 2.5)  # up and left, clear of the presser's lane
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball, [presser, forward]), Role.HERO, None)
+    assert a.kick is not None
+    speed, direction = a.kick
+    # to the receive point 0.8 m in front of the forward, on its line to the goal, at k (d + 0.5)
+    to_goal = math.hypot(FIELD.opponent_goal_x - 2.5, 2.5)
+    rx, ry = 2.5 + h.pass_lead_m * (FIELD.opponent_goal_x - 2.5) / to_goal, 2.5 - h.pass_lead_m * 2.5 / to_goal
+    assert direction == pytest.approx(math.atan2(ry, rx), abs=1e-6)
+    assert speed == pytest.approx(h.ball_decay_per_s * (math.hypot(rx, ry) + h.pass_overrun_m), abs=1e-6)
+    assert speed < h.kick_speed_mps
+    # Controls: passing off, the escape kick again; the forward marked, or the lane to it cut, no pass.
+    off = dataclasses.replace(P, hero=dataclasses.replace(h, pass_max_m=0.0))
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball, [presser, forward]), Role.HERO, None, params=off)
+    assert a.kick is not None and a.kick[0] == h.kick_speed_mps
+    marker = PlayerEstimate("Other", 8, False, 3.6, 2.7)
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball, [presser, forward, marker]), Role.HERO, None)
+    assert a.kick is None or a.kick[0] == h.kick_speed_mps
+    cutter = PlayerEstimate("Other", 8, False, 1.6, 1.15)
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball, [presser, forward, cutter]), Role.HERO, None)
+    assert a.kick is None or a.kick[0] == h.kick_speed_mps
+    # The own goalie is nobody to pass to.
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball, [presser, mate(1, 2.5, 2.5)]), Role.HERO, None)
+    assert a.kick is None or a.kick[0] == h.kick_speed_mps
+
+
+def test_between_shooting_and_dribbling_range_the_hero_passes_to_a_forward_in_shooting_range():
+    from services.coordinator.hero_behaviour import HeroParams
+    me = agent()
+    h = HeroParams()
+    x = FIELD.opponent_goal_x - 7.0
+    p = pose(me, x - 0.2, 0.0, 0.0)
+    forward = mate(10, FIELD.opponent_goal_x - 4.0, -1.0)  # its receive point is 3.3 m from the goal
+    a = decide_action(me, FIELD, percept(me), p, world(me, (x, 0.0), [forward]), Role.HERO, None)
+    assert a.kick is not None and a.kick[0] < h.kick_speed_mps and a.kick[1] < 0.0
+    # Unpressed, a teammate level with the ball gains too little: dribble on.
+    square = mate(10, x, -2.5)
+    a = decide_action(me, FIELD, percept(me), p, world(me, (x, 0.0), [square]), Role.HERO, None)
+    assert a.kick is None and a.walk[0] > 0.3
+
+
+def test_a_free_long_kick_gives_way_to_a_pass_only_when_the_other_side_would_collect_it():
+    from services.coordinator.hero_behaviour import HeroParams
+    me = agent()
+    h = HeroParams()
+    ball, p = (-3.0, 0.0), pose(me, -3.2, 0.0, 0.0)
+    forward = mate(9, -0.5, 2.5)
+    waiting = PlayerEstimate("Other", 4, False, 3.0, 0.0)  # where the 5.7 m kick stops: a defender
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball, [forward, waiting]), Role.HERO, None)
+    assert a.kick is not None and a.kick[0] < h.kick_speed_mps and a.kick[1] > 0.3  # the pass, up and left
+    # A teammate nearer than the defender to where the kick stops: the long kick at the goal.
+    runner = mate(10, 2.7, 0.1)
+    a = decide_action(me, FIELD, percept(me), p, world(me, ball, [forward, waiting, runner]), Role.HERO, None)
+    assert a.kick == (h.kick_speed_mps, pytest.approx(0.0, abs=1e-6))
+
+
+def test_pass_settings_refuse_bad_values():
+    from services.coordinator.hero_behaviour import HeroParams
+    with pytest.raises(ValueError, match="pass_min_m"):
+        HeroParams(pass_min_m=3.0, pass_max_m=2.0)
+    with pytest.raises(ValueError, match="pass_lead_m"):
+        HeroParams(pass_lead_m=-1.0)
+    assert HeroParams(pass_min_gain_pressed_m=-2.0, pass_max_m=0.0).pass_max_m == 0.0

@@ -66,6 +66,34 @@ opponent has had about 0.2 s to step 0.13 m into its way, to which the
 kick's 4 degree direction noise adds 0.07 m (``escape_lane_base_m +
 escape_lane_growth * along``). No such direction: it dribbles as before.
 
+The pass
+--------
+A kick into the defence is a ball given away (in two traced 60 s games
+half the kicks were collected by the other side), and dribbling is slow. A
+Hero with the ball in its kick window therefore passes to a teammate when
+one is open (:func:`pass_option`): the ball is played to the *receive
+point* ``pass_lead_m`` in front of the teammate, on its line to the
+opponent goal's centre, so the receiver meets it walking forward and is
+behind it, lined up, when it gets there. The kick's speed ``k (d +
+pass_overrun_m)`` (``d`` the distance, ``k`` the ball's speed decay) lets
+the ball roll ``pass_overrun_m`` beyond the point if nothing stops it. A
+teammate qualifies when the receive point is ``pass_min_m`` to
+``pass_max_m`` away, within the body's kick angle, in the field, gains at
+least the minimum ground toward the goal (``pass_min_gain_m``;
+``pass_min_gain_pressed_m`` when an opponent presses, so a pressed Hero may
+also pass square or back), the lane to it is clear (the escape kick's
+widening lane) and every opponent is at least ``pass_open_margin_m``
+farther from the receive point than the receiver. The best scores ``gain +
+0.5 min(margin, 3 m)`` plus ``pass_shot_bonus_m`` when the receive point
+lies within ``shoot_range_m`` of the goal.
+
+The pass comes first when the Hero would otherwise dribble or kick the ball
+past the opponents; a free long kick at the goal (beyond ``dribble_range_m``)
+gives way to it only when an opponent is nearer than every teammate to where
+that kick would stop. The vote, costing every teammate where it meets the
+rolling ball, hands the Hero's role to the receiver as the ball leaves.
+``pass_max_m = 0`` turns passing off.
+
 The shot
 --------
 A full kick slows by ``k`` per metre rolled (``dv/dx = -k``): from 6 m/s it
@@ -93,8 +121,13 @@ from shared.schemas import Action, AgentId, Pose
 from services.coordinator.skeleton_behaviour import BehaviourParams, walk_to
 
 __all__ = [
-    "HeroParams", "intercept_point", "lane_blocked", "escape_direction", "around_ball", "shot_target", "hero_action",
+    "HeroParams", "intercept_point", "lane_blocked", "escape_direction", "pass_option", "around_ball", "shot_target",
+    "hero_action",
 ]
+
+
+#: HeroParams fields that may be below zero
+_MAY_BE_NEGATIVE = frozenset({"pass_min_gain_m", "pass_min_gain_pressed_m"})
 
 
 @dataclass(frozen=True)
@@ -142,10 +175,24 @@ class HeroParams:
     escape_lane_growth: float = 0.18
     #: the roll of an escape kick must stay this far inside the side and goal lines (m)
     escape_field_margin_m: float = 0.3
+    #: the pass (module docstring): receive-point distance range (m; pass_max_m = 0: no passes)
+    pass_min_m: float = 1.5
+    pass_max_m: float = 5.0
+    #: the receive point lies this far in front of the teammate, toward the opponent goal (m)
+    pass_lead_m: float = 0.8
+    #: the ball would roll this far beyond the receive point (m): it arrives at about k times this (m/s)
+    pass_overrun_m: float = 0.5
+    #: every opponent this much farther from the receive point than the receiver (m)
+    pass_open_margin_m: float = 1.0
+    #: the least ground gained toward the opponent goal (m), unpressed and pressed (may be negative)
+    pass_min_gain_m: float = 1.5
+    pass_min_gain_pressed_m: float = -1.0
+    #: added to a pass's score when the receive point is within shoot_range_m of the goal (m)
+    pass_shot_bonus_m: float = 2.0
 
     def __post_init__(self) -> None:
         for name, v in vars(self).items():
-            if not (math.isfinite(v) and v >= 0.0):
+            if not (math.isfinite(v) and (v >= 0.0 or name in _MAY_BE_NEGATIVE)):
                 raise ValueError(f"HeroParams.{name} must be a finite number >= 0, got {v}")
         if not self.kick_reach_min_m < self.kick_reach_max_m:
             raise ValueError("HeroParams.kick_reach_min_m must be below kick_reach_max_m")
@@ -155,6 +202,8 @@ class HeroParams:
             raise ValueError("HeroParams.intercept_step_s must be > 0")
         if self.escape_step_rad <= 0.0:
             raise ValueError("HeroParams.escape_step_rad must be > 0")
+        if self.pass_max_m and not self.pass_min_m < self.pass_max_m:
+            raise ValueError("HeroParams.pass_min_m must be below pass_max_m (or pass_max_m = 0: no passes)")
         if not self.escape_max_heading_rad < math.pi / 2.0:
             raise ValueError("HeroParams.escape_max_heading_rad must be below pi/2 (an escape kick goes forward)")
 
@@ -236,6 +285,62 @@ def escape_direction(
                 and _stays_in_play(field, ball, direction, roll_m, p.escape_field_margin_m):
             return direction
     return None
+
+
+def pass_option(
+    field: FieldModel, ball: tuple[float, float], heading: float, teammates: Sequence[tuple[float, float]],
+    opponents: Sequence[tuple[float, float]], min_gain_m: float, p: HeroParams | None = None,
+) -> tuple[float, float] | None:
+    """The best pass from ``ball``: ``(speed m/s, direction rad, team frame)``, None when no teammate is open.
+
+    Module docstring, "The pass". ``heading``: the kicker's body heading
+    (team frame, rad); ``teammates`` and ``opponents``: positions (team
+    frame, m), the own goalie left out by the caller; ``min_gain_m``: the
+    least ground the receive point must gain toward the opponent goal.
+    """
+    p = p or HeroParams()
+    if not p.pass_max_m or not teammates:
+        return None
+    opp = np.asarray(opponents, dtype=float).reshape(-1, 2)
+    gx = field.opponent_goal_x
+    best: tuple[float, float, float] | None = None  # (score, speed, direction)
+    for tx, ty in teammates:
+        to_goal = math.hypot(gx - tx, ty)
+        if to_goal < 1e-6:
+            continue
+        rx, ry = tx + p.pass_lead_m * (gx - tx) / to_goal, ty - p.pass_lead_m * ty / to_goal
+        if abs(ry) > field.half_width - p.escape_field_margin_m or abs(rx) > field.half_length - p.escape_field_margin_m:
+            continue
+        d = math.hypot(rx - ball[0], ry - ball[1])
+        gain = rx - ball[0]
+        speed = p.ball_decay_per_s * (d + p.pass_overrun_m)
+        if not (p.pass_min_m <= d <= p.pass_max_m) or gain < min_gain_m or speed > p.kick_speed_mps:
+            continue
+        direction = math.atan2(ry - ball[1], rx - ball[0])
+        if abs(wrap_angle(direction - heading)) >= p.kick_max_angle_rad:
+            continue
+        margin = math.inf
+        if len(opp):
+            margin = float(np.min(np.hypot(opp[:, 0] - rx, opp[:, 1] - ry))) - p.pass_lead_m
+            if margin < p.pass_open_margin_m or lane_blocked(ball, direction, opp, d, p.escape_lane_base_m,
+                                                              p.escape_lane_growth, behind_m=0.05):
+                continue
+        score = gain + 0.5 * min(margin, 3.0) + (p.pass_shot_bonus_m if math.hypot(gx - rx, ry) <= p.shoot_range_m else 0.0)
+        if best is None or score > best[0]:
+            best = (score, speed, direction)
+    return None if best is None else (best[1], best[2])
+
+
+def _kick_lost(
+    ball: tuple[float, float], direction: float, roll_m: float, teammates: Sequence[tuple[float, float]],
+    opponents: Sequence[tuple[float, float]],
+) -> bool:
+    """An opponent is nearer than every teammate to where a kick along ``direction`` from ``ball`` stops."""
+    if not len(opponents):
+        return False
+    ex, ey = ball[0] + roll_m * math.cos(direction), ball[1] + roll_m * math.sin(direction)
+    nearest_opp = min(math.hypot(x - ex, y - ey) for x, y in opponents)
+    return all(math.hypot(x - ex, y - ey) > nearest_opp for x, y in teammates)
 
 
 def around_ball(
@@ -343,8 +448,12 @@ def hero_action(
     opponent_set_piece: bool,
     p: HeroParams | None = None,
     b: BehaviourParams | None = None,
+    teammates: Sequence[tuple[float, float]] = (),
 ) -> Action:
-    """The Hero's action this cycle (module docstring); ``ball`` and ``ball_velocity`` from the tracker."""
+    """The Hero's action this cycle (module docstring); ``ball`` and ``ball_velocity`` from the tracker.
+
+    ``teammates``: the field players it may pass to (team frame, m; the own goalie left out).
+    """
     p = p or HeroParams()
     b = b or BehaviourParams()
     gx = field.opponent_goal_x
@@ -367,9 +476,22 @@ def hero_action(
     to_goal = math.hypot(gx - at_foot[0], at_foot[1])
     blocked = to_goal > p.shoot_range_m and (to_goal < p.dribble_range_m or lane_blocked(
         at_foot, aim_now, opponents, p.kick_lane_length_m, p.kick_lane_half_width_m))
-    if in_window and abs(kick_dir) < p.kick_max_angle_rad and speed < p.kick_max_ball_speed_mps and not blocked:
-        return Action(agent, cycle, kick=(p.kick_speed_mps, kick_dir), walk=(0.0, 0.0, 0.0), head=head)
-    if in_window and blocked and speed < p.kick_max_ball_speed_mps and _pressed(at_foot, opponents, p.press_radius_m):
+    kickable = in_window and speed < p.kick_max_ball_speed_mps
+    pressed = kickable and _pressed(at_foot, opponents, p.press_radius_m)
+    if kickable and abs(kick_dir) < p.kick_max_angle_rad and not blocked:
+        # A shot, or a long kick at the goal: a pass beats the long one when the other side would collect it.
+        if to_goal <= p.dribble_range_m or not _kick_lost(at_foot, aim_now, p.kick_speed_mps / p.ball_decay_per_s,
+                                                         teammates, opponents):
+            return Action(agent, cycle, kick=(p.kick_speed_mps, kick_dir), walk=(0.0, 0.0, 0.0), head=head)
+    if kickable and (blocked or abs(kick_dir) < p.kick_max_angle_rad):
+        pas = pass_option(field, at_foot, pose.theta, teammates, opponents,
+                          p.pass_min_gain_pressed_m if pressed else p.pass_min_gain_m, p)
+        if pas is not None:
+            return Action(agent, cycle, kick=(pas[0], wrap_angle(pas[1] - pose.theta)), walk=(0.0, 0.0, 0.0),
+                          head=head)
+        if not blocked:  # the long kick, after all: nobody to pass to
+            return Action(agent, cycle, kick=(p.kick_speed_mps, kick_dir), walk=(0.0, 0.0, 0.0), head=head)
+    if kickable and blocked and pressed:
         escape = escape_direction(field, at_foot, aim_now, pose.theta, opponents, p)
         if escape is not None:
             return Action(agent, cycle, kick=(p.kick_speed_mps, wrap_angle(escape - pose.theta)),

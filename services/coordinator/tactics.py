@@ -70,6 +70,7 @@ from shared.team_message import Role, TeamMessage
 from services.coordinator.hero_behaviour import HeroParams, around_ball, hero_action
 from services.coordinator.formation import FormationKind, FormationParams, FormationSelector, make_formation
 from services.coordinator.hero_vote import (
+    GOALIE_UNUM,
     BallView,
     HeroElection,
     PlayerView,
@@ -305,9 +306,10 @@ def decide_action(
 
     if role == Role.HERO:
         opponents = [(pl.x, pl.y) for pl in others if not pl.teammate]
+        mates = [(pl.x, pl.y) for pl in others if pl.teammate and pl.unum != GOALIE_UNUM]
         opp_set_piece = _opponent_set_piece(percept.play_mode, agent.side)
         action = hero_action(agent, cycle, field, pose, ball, (ball_est.vx, ball_est.vy), opponents,
-                             opp_set_piece, p.hero, b)
+                             opp_set_piece, p.hero, b, teammates=mates)
         if action.walk is not None and action.kick is None:
             action = dataclasses.replace(action, walk=limit_closing(pose, action.walk, robots, p))
         return action
