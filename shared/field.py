@@ -21,7 +21,11 @@ from functools import cached_property
 
 import numpy as np
 
+#: The rules of both servers make player number 1 the goalie (it may use its hands in its penalty area).
+GOALIE_UNUM = 1
+
 __all__ = [
+    "GOALIE_UNUM",
     "Landmark",
     "LineSegment",
     "FieldModel",

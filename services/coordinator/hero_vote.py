@@ -88,7 +88,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from shared import ball_roll
-from shared.field import FieldModel
+from shared.field import GOALIE_UNUM, FieldModel
 from shared.schemas import BallEstimate, PlayerEstimate, Pose, TeamReport
 from shared.team_message import WEIGHT_LEVELS
 
@@ -112,8 +112,6 @@ __all__ = [
     "GOALIE_UNUM",
 ]
 
-#: The rules make player 1 the goalie.
-GOALIE_UNUM = 1
 
 
 class VoteError(ValueError):

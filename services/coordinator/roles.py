@@ -69,6 +69,7 @@ from typing import Mapping, Sequence
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from shared.field import GOALIE_UNUM
 from shared.team_message import Role
 from services.coordinator.formation import Formation
 
@@ -86,7 +87,6 @@ __all__ = [
     "MISMATCH_COST_M",
 ]
 
-GOALIE_UNUM = 1
 #: Extra cost of a slot of another role code than the player's preference:
 #: more than any walk on any field (the 105 x 68 m field's diagonal is 125 m).
 MISMATCH_COST_M = 1000.0

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from shared.field import FieldModel, wrap_angle
+from shared.field import GOALIE_UNUM, FieldModel, wrap_angle
 from shared.geometry import torso_tilt_from_acc
 from shared.schemas import Action, AgentId, Percept, Pose, WorldModel
 
@@ -53,7 +53,7 @@ def kickoff_position(field: FieldModel, unum: int, players: int) -> tuple[float,
     midfield, attack) scaled to the field.
     """
     hl, hw = field.half_length, field.half_width
-    if unum == 1:
+    if unum == GOALIE_UNUM:
         return (-hl + 0.5, 0.0, 0.0)
     others = players - 1
     i = unum - 2
@@ -176,8 +176,8 @@ def decide(
         return Action(agent, percept.cycle, walk=walk, head=(max(-1.5, min(1.5, look)), -0.4))
     # Otherwise hold a spot of the kick-off formation shifted with the ball, facing it.
     hx, hy, _ = kickoff_position(field, agent.unum, players)
-    tx = hx + (0.0 if agent.unum == 1 else 0.5 * bx)
-    ty = hy + (0.3 * by if agent.unum != 1 else max(-field.goal_half_width, min(field.goal_half_width, by)))
+    tx = hx + (0.0 if agent.unum == GOALIE_UNUM else 0.5 * bx)
+    ty = hy + (0.3 * by if agent.unum != GOALIE_UNUM else max(-field.goal_half_width, min(field.goal_half_width, by)))
     tx, ty = field.clamp(tx, ty, margin=0.3)
     face = math.atan2(by - ty, bx - tx)
     walk = _walk_to(pose, tx, ty, face, p)
