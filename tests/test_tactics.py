@@ -546,3 +546,33 @@ def test_pass_settings_refuse_bad_values():
     with pytest.raises(ValueError, match="pass_lead_m"):
         HeroParams(pass_lead_m=-1.0)
     assert HeroParams(pass_min_gain_pressed_m=-2.0, pass_max_m=0.0).pass_max_m == 0.0
+
+
+def test_two_heroes_going_round_the_ball_toward_each_other_keep_right_and_pass():
+    # The deadlock of a traced game: the ball at (-0.87, -1.06); our 7 in front of it (for our attack, +x),
+    # their 11 in front of it for theirs (-x), both below it, 0.3 m apart, each going round toward the
+    # other's place. Each walks in its own team frame; the right team's frame is the global one turned by pi.
+    from services.coordinator.hero_behaviour import HeroParams, hero_action
+    ball = (-0.87, -1.06)
+    ours, theirs = (ball[0] + 0.16, ball[1] - 0.41), (ball[0] - 0.14, ball[1] - 0.48)
+    flip = lambda xy: (-xy[0], -xy[1])  # noqa: E731 - global <-> the right team's frame
+
+    def walk_global(me_xy, theta, ball_xy, other_xy, side, h):
+        me = agent(7 if side == "left" else 11, side)
+        pz = pose(me, me_xy[0], me_xy[1], theta)
+        a = hero_action(me, 100, FIELD, pz, ball_xy, (0.0, 0.0), [other_xy], False, h)
+        v = field_velocity(pz, a.walk)
+        return v if side == "left" else -v
+
+    for h, passes in ((HeroParams(), True), (HeroParams(pass_by_offset_m=0.0), False)):
+        v_ours = walk_global(ours, math.pi, ball, theirs, "left", h)
+        v_theirs = walk_global(flip(theirs), math.pi, flip(ball), flip(ours), "right", h)
+        gap = np.subtract(theirs, ours)
+        # the across-the-gap parts (perpendicular to the line between them): opposite signs when passing
+        n = np.array([-gap[1], gap[0]]) / np.hypot(*gap)
+        if passes:
+            assert float(v_ours @ n) * float(v_theirs @ n) < 0.0
+            assert abs(float(v_ours @ n)) > 0.1 and abs(float(v_theirs @ n)) > 0.1
+        else:  # the control: both head for the same side of the ball, straight at each other
+            assert float(v_ours @ gap) > 0.0 and float(v_theirs @ -gap) > 0.0
+            assert abs(float(v_ours @ n)) < 0.1 or float(v_ours @ n) * float(v_theirs @ n) > 0.0

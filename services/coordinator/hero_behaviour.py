@@ -38,6 +38,15 @@ toward its own goal. The last stage closes at ``min(max_speed,
 approach_gain_per_s * distance)``: the kick window is 0.16 m deep, so the
 walk need not crawl onto a point.
 
+Going round the ball, a robot can stand in the way: in a traced 60 s game
+two Heroes of both sides, each in front of the ball for its own attack,
+went round it on the same side toward each other's place and pushed
+against each other for 36 s (contact avoidance lets neither close). So a
+robot within ``pass_by_radius_m`` of the walk's first ``pass_by_radius_m``
+ahead moves the waypoint ``pass_by_offset_m`` to the walker's right
+(:func:`keep_right`): two robots meeting head-on both keep right, so they
+pass each other whatever their frames, like traffic.
+
 Dribble instead of kicking when an opponent stands in the kick's lane
 (within ``kick_lane_half_width_m`` of its first ``kick_lane_length_m``) and
 the goal is farther than ``shoot_range_m``: walk through the ball along
@@ -121,8 +130,8 @@ from shared.schemas import Action, AgentId, Pose
 from services.coordinator.skeleton_behaviour import BehaviourParams, walk_to
 
 __all__ = [
-    "HeroParams", "intercept_point", "lane_blocked", "escape_direction", "pass_option", "around_ball", "shot_target",
-    "hero_action",
+    "HeroParams", "intercept_point", "lane_blocked", "escape_direction", "pass_option", "around_ball", "keep_right",
+    "shot_target", "hero_action",
 ]
 
 
@@ -175,6 +184,9 @@ class HeroParams:
     escape_lane_growth: float = 0.18
     #: the roll of an escape kick must stay this far inside the side and goal lines (m)
     escape_field_margin_m: float = 0.3
+    #: a robot this near the walk's path ahead (m) makes the Hero keep right by pass_by_offset_m (0: off)
+    pass_by_radius_m: float = 0.5
+    pass_by_offset_m: float = 0.4
     #: the pass (module docstring): receive-point distance range (m; pass_max_m = 0: no passes)
     pass_min_m: float = 1.5
     pass_max_m: float = 5.0
@@ -369,6 +381,31 @@ def around_ball(
     return (float(w[0]), float(w[1]))
 
 
+def keep_right(
+    start: tuple[float, float], waypoint: tuple[float, float], robots: Sequence[tuple[float, float]],
+    radius_m: float, offset_m: float,
+) -> tuple[float, float]:
+    """``waypoint`` moved ``offset_m`` to the right of the way from ``start`` when a robot stands in the way.
+
+    In the way: within ``radius_m`` of the segment's first ``radius_m``
+    beyond ``start`` plus the robot's own ``radius_m`` (team frame, metres),
+    and ahead of ``start``. The right is the right of the travel direction,
+    so two walkers meeting head-on move to opposite sides and pass.
+    """
+    d = np.asarray(waypoint, dtype=float) - np.asarray(start, dtype=float)
+    length = float(np.hypot(*d))
+    if length < 1e-6 or not len(robots) or offset_m <= 0.0:
+        return waypoint
+    u = d / length
+    rel = np.asarray(robots, dtype=float).reshape(-1, 2) - np.asarray(start, dtype=float)
+    along = rel @ u
+    across = rel[:, 0] * u[1] - rel[:, 1] * u[0]
+    if not np.any((along > 0.0) & (along < min(length, radius_m) + radius_m) & (np.abs(across) < radius_m)):
+        return waypoint
+    right = np.array([u[1], -u[0]])
+    return (float(waypoint[0] + offset_m * right[0]), float(waypoint[1] + offset_m * right[1]))
+
+
 def shot_target(
     field: FieldModel, ball: tuple[float, float], opponents: Sequence[tuple[float, float]], margin_m: float = 0.3
 ) -> tuple[float, float]:
@@ -527,4 +564,6 @@ def hero_action(
         wx, wy = bx - p.approach_behind_m * ux, by - p.approach_behind_m * uy
         if math.hypot(wx - pose.x, wy - pose.y) < 1.0:
             return Action(agent, cycle, walk=_close_in(pose, wx, wy, aim, b, p.approach_gain_per_s), head=head)
+    wx, wy = keep_right((pose.x, pose.y), (wx, wy), list(opponents) + list(teammates), p.pass_by_radius_m,
+                        p.pass_by_offset_m)
     return Action(agent, cycle, walk=walk_to(pose, wx, wy, aim, b), head=head)
