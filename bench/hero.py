@@ -41,6 +41,14 @@ the share of PlayOn cycles with a standing player of each side within
 them, the scrum the Hero's escape kick breaks up -- ``longest_contest_s``,
 and ``kicks_per_min``, rises of the ball's speed by more than
 ``KICK_RISE_MPS`` (1 m/s) from one cycle to the next per minute of PlayOn.
+``kicks.<side>``: the kicks of each side (the kicker: the standing player
+nearest the ball the cycle before) -- ``kicks``, ``kept_fraction`` (the
+next standing player within ``TOUCH_M`` (0.35 m) of the ball, from
+``KEPT_AFTER_S`` (0.3 s) to ``KEPT_WITHIN_S`` (8 s) after the kick, is of
+the kicker's side; a kick nobody touches that soon counts as not kept),
+and the same for the soft kicks (the ball slower than ``SOFT_KICK_MPS``, 5
+m/s, after it: passes, the full kick being 6 m/s +- 8 %), ``soft_kicks``
+and ``soft_kept_fraction``.
 
 ``--trace`` also writes the per-cycle records (JSON lines) for a closer look;
 each carries ``elected``, the Hero most of the side's agents elect in that
@@ -78,6 +86,12 @@ CONTEST_M = 0.5
 KICK_RISE_MPS = 1.0
 #: a ball faster than this (m/s) is rolling, for first_to_ball's rolling_fraction
 ROLLING_MPS = 0.2
+#: kicks.<side>: the next touch (a standing player this near the ball, m) in this window after a kick (s)
+TOUCH_M = 0.35
+KEPT_AFTER_S = 0.3
+KEPT_WITHIN_S = 8.0
+#: a kick leaving the ball slower than this (m/s) is a soft one (a pass)
+SOFT_KICK_MPS = 5.0
 
 
 class TracingEvaluator(GameEvaluator):
@@ -217,7 +231,8 @@ def play_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
         by_side[r["side"]][r["cycle"]] = r
     cycles = sorted(set(by_side["left"]) & set(by_side["right"]))
     if not cycles:
-        return {"contested_fraction": None, "longest_contest_s": None, "kicks_per_min": None, "cycles": 0}
+        return {"contested_fraction": None, "longest_contest_s": None, "kicks_per_min": None, "cycles": 0,
+                "kicks": {}}
 
     def nearest(r: dict[str, Any]) -> float:
         bx, by = r["ball"]
@@ -225,6 +240,7 @@ def play_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
 
     contested = run_len = longest = kicks = 0
     prev_cycle, prev_speed = None, None
+    kick_events: list[tuple[int, str, float]] = []  # (cycle, kicker's side, ball speed after)
     for c in cycles:
         left, right = by_side["left"][c], by_side["right"][c]
         consecutive = prev_cycle is not None and c == prev_cycle + 1
@@ -237,6 +253,8 @@ def play_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
         speed = math.hypot(*left["ball_v"])
         if consecutive and speed - prev_speed > KICK_RISE_MPS:
             kicks += 1
+            before = by_side["left"][prev_cycle], by_side["right"][prev_cycle]
+            kick_events.append((c, "left" if nearest(before[0]) <= nearest(before[1]) else "right", speed))
         prev_cycle, prev_speed = c, speed
     minutes = len(cycles) * CYCLE_S / 60.0
     return {
@@ -244,7 +262,36 @@ def play_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
         "longest_contest_s": round(longest * CYCLE_S, 3),
         "kicks_per_min": round(kicks / minutes, 2),
         "cycles": len(cycles),
+        "kicks": _kick_outcomes(kick_events, cycles, by_side, nearest),
     }
+
+
+def _kick_outcomes(kick_events, cycles, by_side, nearest) -> dict[str, dict[str, Any]]:
+    """``kicks.<side>`` of :func:`play_stats` (module docstring)."""
+    kept: dict[str, list[bool]] = {"left": [], "right": []}
+    soft: dict[str, list[bool]] = {"left": [], "right": []}
+    index = {c: i for i, c in enumerate(cycles)}
+    for c, side, speed in kick_events:
+        toucher = None
+        for c2 in cycles[index[c]:]:
+            if c2 - c > KEPT_WITHIN_S / CYCLE_S:
+                break
+            if c2 - c < KEPT_AFTER_S / CYCLE_S:
+                continue
+            d = {s: nearest(by_side[s][c2]) for s in ("left", "right")}
+            first = min(d, key=d.get)
+            if d[first] <= TOUCH_M:
+                toucher = first
+                break
+        kept[side].append(toucher == side)
+        if speed < SOFT_KICK_MPS:
+            soft[side].append(toucher == side)
+
+    def share(xs: list[bool]) -> float | None:
+        return round(sum(xs) / len(xs), 3) if xs else None
+
+    return {s: {"kicks": len(kept[s]), "kept_fraction": share(kept[s]), "soft_kicks": len(soft[s]),
+                "soft_kept_fraction": share(soft[s])} for s in ("left", "right")}
 
 
 def run(argv: Sequence[str] | None = None) -> None:

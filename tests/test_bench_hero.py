@@ -88,3 +88,21 @@ def test_first_to_ball_counts_whether_the_player_the_ball_rolls_to_acts_as_hero(
     assert analyse([dict(r, heroes=[8]) for r in rolling], "left")["first_to_ball"]["rolling_fraction"] == 0.0
     assert analyse([], "left")["first_to_ball"] == {"fraction": None, "rolling_fraction": None, "cycles": 0,
                                                     "rolling_cycles": 0}
+
+
+def test_kick_outcomes_say_which_side_touches_the_ball_next():
+    records = []
+    # Left's 2 kicks at cycle 10 (5.5 m/s); at cycle 40 its 3 is at the ball: kept. Right's 2 kicks softly at
+    # cycle 60 (3 m/s); left's 3 touches it next (cycle 90): not kept. A touch within 0.3 s does not count.
+    for c in range(1, 121):
+        ball = (0.0, 0.0) if c < 40 else (2.0, 0.0) if c < 90 else (4.0, 0.0)
+        speed = 5.5 if c == 10 else 3.0 if c == 60 else 0.0
+        left = [(2, -0.3 if c < 40 else -3.0, 0.0, False), (3, 2.2 if 40 <= c < 50 else 4.2 if c >= 90 else 6.0,
+                                                          0.0, False)]
+        right = [(2, 2.5 if 40 <= c < 90 else 9.0, 0.0, False)]
+        records.append(_record(c, "left", ball, (speed, 0.0), left))
+        records.append(_record(c, "right", ball, (speed, 0.0), right))
+    k = play_stats(records)["kicks"]
+    assert k["left"] == {"kicks": 1, "kept_fraction": 1.0, "soft_kicks": 0, "soft_kept_fraction": None}
+    assert k["right"] == {"kicks": 1, "kept_fraction": 0.0, "soft_kicks": 1, "soft_kept_fraction": 0.0}
+    assert play_stats([])["kicks"] == {}
