@@ -61,6 +61,7 @@ just joined; the plurality then absorbs a single divergent vector.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import Counter
 from dataclasses import dataclass
@@ -245,6 +246,22 @@ def normalize_roles(roles: Sequence[Role | int], hero: int | None) -> tuple[Role
     takes the role the Hero had; with no Hero the old one becomes
     ``UNKNOWN``. Player 1 is ``GOALIE`` unless it is the Hero; nobody else is.
     """
+    try:
+        codes = tuple(int(r) for r in roles)
+        hash(hero)
+    except (TypeError, ValueError):  # not integer codes, or an unhashable hero: the slow path says what is wrong
+        return _normalize_roles(roles, hero)
+    return _normalized(codes, hero)
+
+
+@functools.lru_cache(maxsize=4096, typed=True)  # typed: a hero True is refused, not taken for 1
+def _normalized(codes: tuple[int, ...], hero: int | None) -> tuple[Role, ...]:
+    """:func:`normalize_roles` of integer codes, memoized: every agent normalizes the same heard vectors
+    every cycle (a vector changes only when its sender speaks again)."""
+    return _normalize_roles(codes, hero)
+
+
+def _normalize_roles(roles: Sequence[Role | int], hero: int | None) -> tuple[Role, ...]:
     try:
         out = [Role(int(r)) for r in roles]
     except ValueError as exc:

@@ -548,7 +548,8 @@ class Tactician:
         role = plan.assignment.roles[me_unum - 1]
         target = plan.assignment.target_of(me_unum)
 
-        if prediction is None and ball_est is not None and len(ball_est.cov) == 16:
+        # Only the goalie uses the prediction (its goal-line crossing): the others skip its cost.
+        if prediction is None and role == Role.GOALIE and ball_est is not None and len(ball_est.cov) == 16:
             try:
                 prediction = predict_ball(
                     np.array([ball_est.x, ball_est.y, ball_est.vx, ball_est.vy]),
