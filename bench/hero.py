@@ -2,6 +2,14 @@
 
     apollo3d bench hero [--players 3] [--seconds 20] [--seed 0] [--profile voting]
                         [--opponent-profile no-comm] [--trace FILE.jsonl]
+    apollo3d bench hero --rescore FILE.jsonl
+
+``--rescore`` plays no game: it scores a trace written by ``--trace`` again
+with the rule of this checkout (:class:`deploy.evaluation.HeroRule`), so a
+changed rule can be compared on the same recorded games; the output has the
+same shape, with ``profile`` and ``goals`` None (the trace does not hold
+them). The trace keeps positions to the millimetre, so the same rule gives
+the game's figures to within a cycle or so.
 
 One :func:`~deploy.game.run_game` (fast mode, embedded server, Zenoh) whose
 evaluator also keeps, per PlayOn cycle and side, what
@@ -26,7 +34,7 @@ of stdout), per side:
     ``fraction``: the share of the side's PlayOn cycles in which the field
     player that can first be where the ball is (standing, not the goalie,
     earliest meeting at the rule's ``walk_speed_mps`` with the ball's decay,
-    :func:`deploy.evaluation.meeting_times`) acts as Hero; ``rolling_fraction``
+    :func:`deploy.evaluation.first_to_meet`) acts as Hero; ``rolling_fraction``
     the same over the cycles with the ball rolling faster than
     ``ROLLING_MPS`` (0.2 m/s), where that player and the nearest one differ
     most; ``cycles`` and ``rolling_cycles`` their counts. A yardstick
@@ -69,14 +77,14 @@ import json
 import math
 import tempfile
 from collections import defaultdict
-from typing import Any, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
 import deploy.game as game
-from deploy.evaluation import GameEvaluator, HeroRule, meeting_times
-from shared import keys
-from shared.schemas import GroundTruth, SchemaError, TeamAgreement, decode
+from deploy.evaluation import GameEvaluator, HeroRule, first_to_meet, meeting_times
+from shared import ball_roll, keys
+from shared.schemas import AgentTruth, GroundTruth, SchemaError, TeamAgreement, decode
 from services.coordinator.hero_vote import GOALIE_UNUM
 
 CYCLE_S = 0.02
@@ -97,8 +105,8 @@ SOFT_KICK_MPS = 5.0
 class TracingEvaluator(GameEvaluator):
     """The game's evaluator, also keeping a compact record of every PlayOn cycle per side."""
 
-    def __init__(self) -> None:
-        super().__init__()
+    def __init__(self, hero_rule: HeroRule = HeroRule()) -> None:
+        super().__init__(hero_rule)
         self.records: list[dict[str, Any]] = []
         #: side -> the latest observer snapshot's majority Hero (None: nobody elected)
         self.elected: dict[str, int | None] = {}
@@ -186,7 +194,9 @@ def _first_to_ball(records: list[dict[str, Any]], rule: HeroRule = HeroRule()) -
             continue
         xy = np.array([[p[1], p[2]] for p in field_players])
         ball, v = np.array(r["ball"], dtype=float), np.array(r["ball_v"], dtype=float)
-        first = field_players[int(np.argmin(meeting_times(xy, ball, v, rule)))][0]
+        t = meeting_times(xy, ball, v, rule)
+        met = ball_roll.rolled(ball, v, t, rule.ball_decay_per_s)
+        first = field_players[first_to_meet(xy, t, met, np.ones(len(xy), dtype=bool))][0]
         hit = int(first in r["heroes"])
         cycles += 1
         hits += hit
@@ -200,7 +210,7 @@ def _first_to_ball(records: list[dict[str, Any]], rule: HeroRule = HeroRule()) -
     }
 
 
-def analyse(records: list[dict[str, Any]], side: str) -> dict[str, Any]:
+def analyse(records: list[dict[str, Any]], side: str, rule: HeroRule = HeroRule()) -> dict[str, Any]:
     """The ``runs`` and ``nearest`` figures of ``side`` (module docstring)."""
     mine = [r for r in records if r["side"] == side]
     zero = [r for r in mine if r["reason"].startswith("none")]
@@ -216,7 +226,7 @@ def analyse(records: list[dict[str, Any]], side: str) -> dict[str, Any]:
             "zero_hero": _nearest_stats(zero),
             "multi_hero_second_distance_m": round(float(np.median(second)), 3) if second else None,
         },
-        "first_to_ball": _first_to_ball(mine),
+        "first_to_ball": _first_to_ball(mine, rule),
     }
 
 
@@ -294,6 +304,30 @@ def _kick_outcomes(kick_events, cycles, by_side, nearest) -> dict[str, dict[str,
                 "soft_kept_fraction": share(soft[s])} for s in ("left", "right")}
 
 
+def rescore(records: Iterable[dict[str, Any]], rule: HeroRule = HeroRule()) -> dict[str, Any]:
+    """The bench's figures for a recorded trace, scored again with ``rule`` (module docstring)."""
+    by_cycle: dict[int, dict[str, dict[str, Any]]] = defaultdict(dict)
+    for r in records:
+        by_cycle[int(r["cycle"])][r["side"]] = r
+    evaluator = TracingEvaluator(rule)
+    for cycle in sorted(by_cycle):
+        sides = by_cycle[cycle]
+        any_side = next(iter(sides.values()))
+        agents = [AgentTruth(team=side, side=side, unum=int(u), x=x, y=y, theta=0.0, fallen=bool(fallen), vx=vx, vy=vy)
+                  for side, r in sides.items() for u, x, y, vx, vy, fallen in r["players"]]
+        (bx, by), (bvx, bvy) = any_side["ball"], any_side["ball_v"]
+        for side, r in sides.items():  # the observer's view as recorded
+            evaluator.elected[side] = r.get("elected")
+            evaluator.by_agent[side] = r.get("by_agent", {})
+        evaluator.on_truth(GroundTruth(cycle, cycle * CYCLE_S, cycle * CYCLE_S, "PlayOn", (bx, by, 0.0),
+                                       (bvx, bvy, 0.0), agents))
+    out: dict[str, Any] = {"play": play_stats(evaluator.records), "sides": {}}
+    for side in sorted({r["side"] for r in evaluator.records}):
+        out["sides"][side] = {"profile": None, "goals": None, "hero": evaluator.hero_summary(side),
+                              **analyse(evaluator.records, side, rule)}
+    return out
+
+
 def run(argv: Sequence[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="apollo3d bench hero", description=__doc__.splitlines()[0])
     p.add_argument("--players", type=int, default=3)
@@ -303,7 +337,18 @@ def run(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--opponent-profile", default="no-comm", choices=["voting", "nearest", "no-comm", "skeleton"])
     p.add_argument("--trace", default="", help="write the per-cycle records here (JSON lines)")
     p.add_argument("--json", action="store_true", help="accepted for symmetry with the other benches")
+    p.add_argument("--rescore", default="", metavar="TRACE",
+                   help="play no game: score this --trace file again with the current rule")
     args = p.parse_args(list(argv) if argv is not None else None)
+    if args.rescore:
+        try:
+            with open(args.rescore) as f:
+                records = [json.loads(line) for line in f if line.strip()]
+            result = rescore(records)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise SystemExit(f"bench hero --rescore {args.rescore}: not a readable trace ({exc})") from None
+        print(json.dumps({"rescored": args.rescore, **result}))
+        return
 
     evaluator = TracingEvaluator()
     monitor_class = game.GameMonitor

@@ -173,6 +173,18 @@ def meeting_points(xy: np.ndarray, ball: np.ndarray, ball_v: np.ndarray, rule: H
     return ball_roll.rolled(ball, ball_v, meeting_times(xy, ball, ball_v, rule), rule.ball_decay_per_s)
 
 
+def first_to_meet(xy: np.ndarray, t_meet: np.ndarray, met: np.ndarray, eligible: np.ndarray) -> int:
+    """The index of the eligible player with the earliest meeting time ``t_meet`` (n,), s.
+
+    Ties, above all the players who cannot meet the ball within the
+    look-ahead (all at ``intercept_max_s``), go to the one nearest its
+    meeting point ``met`` (n, 2), then to the first in order.
+    """
+    idx = np.flatnonzero(eligible)
+    gap = np.hypot(*(met[idx] - xy[idx]).T)
+    return int(idx[np.lexsort((gap, t_meet[idx]))[0]])
+
+
 def _closing(xy: np.ndarray, v: np.ndarray, target: np.ndarray, rule: HeroRule) -> np.ndarray:
     """Per player: walking faster than ``min_speed_mps`` with the velocity within ``acos(min_cos)`` of ``target``."""
     to = target - xy
@@ -217,8 +229,7 @@ def acting_heroes(
         acting |= kicking
     if np.any(standing):
         nearest = np.flatnonzero(standing)[int(np.argmin(np.where(standing, dist, np.inf)[standing]))]
-        # the standing player with the earliest meeting (ties: the first in the truth's order of agents)
-        first = np.flatnonzero(standing)[int(np.argmin(t_meet[standing]))]
+        first = first_to_meet(xy, t_meet, met, standing)
         if dist[nearest] <= rule.doorstep_m or (closing[nearest] and dist[nearest] <= rule.chase_m):
             acting[nearest] = True
         elif rule.first_to_ball and closing[first] and dist[first] <= rule.chase_m:

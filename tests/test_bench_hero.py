@@ -106,3 +106,34 @@ def test_kick_outcomes_say_which_side_touches_the_ball_next():
     assert k["left"] == {"kicks": 1, "kept_fraction": 1.0, "soft_kicks": 0, "soft_kept_fraction": None}
     assert k["right"] == {"kicks": 1, "kept_fraction": 0.0, "soft_kicks": 1, "soft_kept_fraction": 0.0}
     assert play_stats([])["kicks"] == {}
+
+
+def test_a_trace_rescored_with_the_same_rule_gives_the_same_figures_and_another_rule_others():
+    from bench.hero import analyse, rescore
+    from deploy.evaluation import HeroRule
+    ev = TracingEvaluator()
+    ev.team_sides = {"A": "left", "B": "right"}
+    ev.on_agreement(TeamAgreement("A", 1, {"1": 3, "2": 3}))
+    for c in range(1, 40):  # 2 has kicked the ball toward 3, which walks to meet it from cycle 10
+        agents = [AgentTruth("A", "left", 2, -0.3, 0.0, 0.0),
+                  AgentTruth("A", "left", 3, 3.0, 0.2, 0.0, vx=-0.4 if c >= 10 else 0.0),
+                  AgentTruth("B", "right", 2, 4.0, 2.0, 0.0)]
+        ev.on_truth(GroundTruth(c, c * 0.02, 0.0, "PlayOn", (0.05 * c, 0.0, 0.04), (2.5, 0.0, 0.0), agents))
+    again = rescore(ev.records)
+    for side in ("left", "right"):
+        assert again["sides"][side]["hero"] == ev.hero_summary(side)
+        assert again["sides"][side]["first_to_ball"] == analyse(ev.records, side)["first_to_ball"]
+    assert again["play"]["cycles"] == 39 and again["sides"]["left"]["profile"] is None
+    # The rule of sessions 5-7 keeps the kicker as the Hero while 3 goes for the ball: 3, the first to
+    # the ball, is credited less often.
+    old = rescore(ev.records, HeroRule(first_to_ball=False, kicker_yields=False))
+    assert old["sides"]["left"]["first_to_ball"]["fraction"] < again["sides"]["left"]["first_to_ball"]["fraction"]
+
+
+def test_rescoring_a_file_that_is_no_trace_says_so(tmp_path):
+    from bench.hero import run
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"cycle": 1, "side": "left"}\nnot json\n')
+    for path in (bad, tmp_path / "missing.jsonl"):
+        with pytest.raises(SystemExit, match="not a readable trace"):
+            run(["--rescore", str(path)])

@@ -302,3 +302,15 @@ def test_one_tiny_experiment_runs_end_to_end(tmp_path):
         assert team["hero"]["role_conflicts"] is not None  # its observer reported
     assert summary["hero"] == summary["teams"]["left"]["hero"]
     assert json.loads((tmp_path / "exp" / "experiment.json").read_text()) == result
+
+
+def test_the_first_to_the_ball_among_players_who_cannot_meet_it_soon_is_the_nearest_to_where_it_goes():
+    import numpy as np
+    from deploy.evaluation import first_to_meet, meeting_points, meeting_times
+    # A 6 m/s ball from the origin along +x; nobody meets it within the 4 s look-ahead: all tie at 4 s.
+    xy = np.array([[-14.0, 0.0], [9.0, 6.0], [8.0, 4.0]])  # a goalie far behind, two far to the side
+    ball, v = np.zeros(2), np.array([6.0, 0.0])
+    t = meeting_times(xy, ball, v)
+    assert np.allclose(t, HeroRule().intercept_max_s)
+    assert first_to_meet(xy, t, meeting_points(xy, ball, v), np.ones(3, dtype=bool)) == 2  # not the first in order
+    assert first_to_meet(xy, t, meeting_points(xy, ball, v), np.array([True, True, False])) == 1
