@@ -48,7 +48,8 @@ one does when it
    When the nearest player is not closing, one other chaser counts instead:
 
    a. the *first to the ball*, the standing player with the earliest
-      meeting time (as in 3), if it closes on the ball and is within
+      meeting time (as in 3; :func:`first_to_meet`, ties to the one nearest
+      its meeting point), if it closes on the ball and is within
       ``chase_m`` (``first_to_ball``): a kicked ball rolls away from the
       nearest player, often the kicker, toward a teammate down its path,
       and that teammate walking to where it will meet the ball is the one
