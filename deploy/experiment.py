@@ -21,6 +21,13 @@ summary (see :mod:`deploy.evaluation` and :mod:`services.coordinator.observer`).
 
 Output: progress on stderr, the JSON ``{"profiles": {...}, "matches": [...]}``
 as the last line of stdout (``--json``) or a table.
+
+``--merge A.json B.json ...`` plays nothing: it joins the ``matches`` of
+earlier experiments (their ``experiment.json``) and aggregates them as one,
+so 20 long games can be played in parts (``--games 10 --seed 0``, then
+``--games 10 --seed 10``: with an even base seed every game keeps the seed
+and sides it has in one run). The same seed and pairing twice, or parts of
+different lengths of game, are refused.
 """
 
 from __future__ import annotations
@@ -200,6 +207,26 @@ async def run_hero_experiment(
     return result
 
 
+def merge_results(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """One experiment from the ``{"profiles", "matches"}`` of several (module docstring, ``--merge``)."""
+    matches: list[dict[str, Any]] = []
+    seen: set[tuple[Any, ...]] = set()
+    lengths = set()
+    for result in results:
+        for m in result["matches"]:
+            key = (m["seed"], m["left_profile"], m["right_profile"])
+            if key in seen:
+                raise ConfigError(f"seed {key[0]}: {key[1]} vs {key[2]} is in more than one of the experiments")
+            seen.add(key)
+            if m.get("sim_seconds") is not None:
+                lengths.add(round(float(m["sim_seconds"])))
+            matches.append(m)
+    if len(lengths) > 1:
+        raise ConfigError(f"the experiments played games of different lengths ({sorted(lengths)} s)")
+    matches.sort(key=lambda m: (m["seed"], m["left_profile"], m["right_profile"]))
+    return {"profiles": aggregate(matches), "matches": matches}
+
+
 def print_table(result: dict[str, Any]) -> None:
     cols = ("single_hero_fraction", "single_hero_fraction_strict", "single_hero_fraction_nearest_chase",
             "mean_players_near_ball", "role_conflicts", "agreement_s", "goals_for", "goals_against", "games")
@@ -225,8 +252,30 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "voting:voting,nearest:nearest,no-comm:no-comm)")
     p.add_argument("--run-dir", default="", help="the experiment directory (default runs/experiment-hero-<time>)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on the last line of stdout")
+    p.add_argument("--merge", nargs="+", default=None, metavar="EXPERIMENT_JSON",
+                   help="play nothing: aggregate the matches of these experiment.json files as one experiment")
     args = p.parse_args(list(argv) if argv is not None else None)
     setup_logging("warning")
+    if args.merge:
+        parts = []
+        for path in args.merge:
+            try:
+                with open(path) as f:
+                    part = json.load(f)
+                if not isinstance(part, dict) or not isinstance(part.get("matches"), list):
+                    raise ValueError("no matches list")
+            except (OSError, ValueError) as exc:
+                raise ConfigError(f"--merge {path}: not an experiment.json ({exc})") from None
+            parts.append(part)
+        try:
+            result = merge_results(parts)
+        except (KeyError, TypeError) as exc:
+            raise ConfigError(f"--merge: a match lacks its fields ({exc})") from None
+        if args.json:
+            print(json.dumps(result))
+        else:
+            print_table(result)
+        return 0
     pairings = parse_pairings(args.pairings) if args.pairings else DEFAULT_PAIRINGS
     result = asyncio.run(run_hero_experiment(
         args.games, args.seconds, args.fast, args.players, args.layout, args.seed, pairings, args.run_dir,

@@ -314,3 +314,35 @@ def test_the_first_to_the_ball_among_players_who_cannot_meet_it_soon_is_the_near
     assert np.allclose(t, HeroRule().intercept_max_s)
     assert first_to_meet(xy, t, meeting_points(xy, ball, v), np.ones(3, dtype=bool)) == 2  # not the first in order
     assert first_to_meet(xy, t, meeting_points(xy, ball, v), np.array([True, True, False])) == 1
+
+
+def test_experiments_played_in_parts_merge_into_one_and_overlaps_are_refused(tmp_path):
+    from deploy.experiment import main, merge_results
+    games = schedule(4, 0, [("voting", "no-comm")])
+    scores = [(1, 0), (0, 0), (0, 1), (2, 0)]
+    matches = []
+    for g, score in zip(games, scores):
+        vs = (hero(0.9, 0.5, 1, 0.1), hero(0.8, 0.6, 0, None))
+        left_h, right_h = vs if g.left == "voting" else vs[::-1]
+        matches.append(match_record(g, fake_summary(g.left, g.right, score, left_h, right_h)))
+    first, second = {"matches": matches[:2]}, {"matches": matches[2:]}
+    whole = {"profiles": aggregate(matches), "matches": matches}
+    merged = merge_results([second, first])
+    assert merged["profiles"] == whole["profiles"]
+    assert [m["seed"] for m in merged["matches"]] == [0, 1, 2, 3]
+    v = merged["profiles"]["voting"]
+    # scores are left:right, and voting plays right on odd seeds
+    assert (v["goals_for"], v["goals_against"], v["games"]) == (1 + 0 + 0 + 0, 0 + 0 + 1 + 2, 4)
+    with pytest.raises(ConfigError, match="seed 0"):
+        merge_results([first, first])
+    longer = {"matches": [dict(matches[2], sim_seconds=30.0)]}
+    with pytest.raises(ConfigError, match="lengths"):
+        merge_results([first, longer])
+    # from the command line, as files; a file that is no experiment is a clear error
+    a, b, bad = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "bad.json"
+    a.write_text(json.dumps(first))
+    b.write_text(json.dumps(second))
+    bad.write_text("[1, 2]")
+    assert main(["hero", "--merge", str(a), str(b), "--json"]) == 0
+    with pytest.raises(ConfigError, match="not an experiment.json"):
+        main(["hero", "--merge", str(a), str(bad)])
