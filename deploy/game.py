@@ -517,7 +517,11 @@ def build_summary(
     expected: dict[str, list[str]],
     wall_seconds: float,
     first_clock: GameClock | None,
+    alive_at_end: set[str] | None = None,
 ) -> dict[str, Any]:
+    """The game's summary. ``alive_at_end``: the liveliness tokens held when the game ended (default: now);
+    a service of another host's team may stop while this host still waits for the final counters."""
+    alive = mon.alive if alive_at_end is None else alive_at_end
     clock = mon.clock
     cycles = clock.cycle - (first_clock.cycle if first_clock else 0) if clock else 0
     sim_seconds = round(cycles * 0.02, 3)
@@ -556,7 +560,7 @@ def build_summary(
             "goals": goals,
             "services": {
                 "expected": len(exp),
-                "alive": sum(1 for k in exp if k in mon.alive),
+                "alive": sum(1 for k in exp if k in alive),
                 "restarts": sum(c.restarts for c in team_procs),
             },
             "percepts": {
@@ -807,6 +811,9 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
             await asyncio.sleep(0.05)
         interrupted = stop.is_set()
         wall_seconds = time.monotonic() - wall0
+        # Who was alive at the end: another host's team stops its services on the same clock, possibly
+        # before the final counters below are in.
+        alive_at_end = set(mon.alive)
         await _end_side_tasks(side_tasks)
         if interactive:
             print(file=sys.stderr)
@@ -818,7 +825,7 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
         await asyncio.sleep(1.3)
         if final_clock is not None:
             mon.clock = final_clock
-        summary = build_summary(plan, mon, sup, expected, wall_seconds, first_clock)
+        summary = build_summary(plan, mon, sup, expected, wall_seconds, first_clock, alive_at_end)
         summary["interrupted"] = interrupted
         summary["faults"] = watch.summary()
         summary["access_control"] = net.access is not None
