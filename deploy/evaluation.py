@@ -114,7 +114,7 @@ class HeroRule:
     min_cos: float = 0.7
     contact_m: float = 0.35
     kick_hold_s: float = 0.7
-    ball_decay_per_s: float = 1.05
+    ball_decay_per_s: float = ball_roll.BALL_DECAY_PER_S
     near_ball_m: float = 1.0
     #: the walking speed (the server's top speed) at which a player meets a rolling ball
     walk_speed_mps: float = 0.7
