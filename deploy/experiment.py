@@ -22,12 +22,29 @@ summary (see :mod:`deploy.evaluation` and :mod:`services.coordinator.observer`).
 Output: progress on stderr, the JSON ``{"profiles": {...}, "matches": [...]}``
 as the last line of stdout (``--json``) or a table.
 
+Beside ``profiles`` (per profile over all its games), ``pairings`` compares
+the two profiles of each pairing game by game, from the first profile's
+view: ``wins``/``draws``/``losses``, ``goal_difference`` (summed), and
+``single_hero_better`` (games in which its ``single_hero_fraction`` was the
+higher) with ``single_hero_difference`` (the mean of the per-game
+differences) and its standard error ``single_hero_difference_se``. Self-play pairings are left out.
+
+Reproducibility. ``code`` records the checkout that played the games
+(``commit``, and ``dirty`` when tracked files differed from it: None
+outside a git checkout). ``experiment.json`` is rewritten after every game
+(``complete`` false until the last), so an interrupted experiment keeps
+what it played; ``--resume`` with the same ``--run-dir`` plays only the
+scheduled games that file lacks, and refuses when the checkout, the length
+of game or the team size differ from the file's.
+
 ``--merge A.json B.json ...`` plays nothing: it joins the ``matches`` of
 earlier experiments (their ``experiment.json``) and aggregates them as one,
 so 20 long games can be played in parts (``--games 10 --seed 0``, then
 ``--games 10 --seed 10``: with an even base seed every game keeps the seed
-and sides it has in one run). The same seed and pairing twice, or parts of
-different lengths of game, are refused.
+and sides it has in one run). The same seed and pairing twice, parts of
+different lengths of game, or parts played by different commits
+(unless ``--allow-mixed-code``) are refused; a part without ``code`` (older
+files) is counted in ``code.unknown_parts``.
 """
 
 from __future__ import annotations
@@ -35,6 +52,9 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import math
+import os
+import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -51,7 +71,10 @@ __all__ = [
     "side_figures",
     "match_record",
     "aggregate",
+    "compare_pairings",
+    "code_version",
     "run_hero_experiment",
+    "merge_results",
     "main",
 ]
 
@@ -166,6 +189,95 @@ def aggregate(matches: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def compare_pairings(matches: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per pairing of two different profiles, ``"<a> vs <b>"``, the game-by-game comparison (module docstring).
+
+    The pairing's name orders the profiles as :data:`PROFILES` does, so a
+    pairing played with sides swapped on odd seeds is one entry.
+    """
+    rank = {p: i for i, p in enumerate(PROFILES)}
+    out: dict[str, dict[str, Any]] = {}
+    for m in matches:
+        sides = {m["left"]["profile"]: m["left"], m["right"]["profile"]: m["right"]}
+        if len(sides) < 2:
+            continue
+        a, b = sorted(sides, key=lambda p: (rank.get(p, len(rank)), p))
+        row = out.setdefault(f"{a} vs {b}", {"games": 0, "wins": 0, "draws": 0, "losses": 0,
+                                              "goal_difference": 0, "single_hero_better": 0,
+                                              "_differences": []})
+        mine, theirs = sides[a], sides[b]
+        diff = mine["goals_for"] - mine["goals_against"]
+        row["games"] += 1
+        row["goal_difference"] += diff
+        row["wins" if diff > 0 else "losses" if diff < 0 else "draws"] += 1
+        if mine.get("single_hero_fraction") is not None and theirs.get("single_hero_fraction") is not None:
+            d = mine["single_hero_fraction"] - theirs["single_hero_fraction"]
+            row["_differences"].append(d)
+            row["single_hero_better"] += d > 0
+    for row in out.values():
+        diffs = row.pop("_differences")
+        mean = sum(diffs) / len(diffs) if diffs else None
+        row["single_hero_difference"] = round(mean, 5) if diffs else None
+        # The standard error of that mean (sample standard deviation / sqrt(n)); None below two games.
+        row["single_hero_difference_se"] = (
+            round(math.sqrt(sum((d - mean) ** 2 for d in diffs) / (len(diffs) - 1) / len(diffs)), 5)
+            if len(diffs) > 1 else None)
+    return out
+
+
+def code_version(root: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+    """The checkout that plays: ``{"commit": sha, "dirty": bool}``, both None outside a git checkout.
+
+    ``dirty``: a tracked file differs from the commit (untracked files, such
+    as run directories, do not count).
+    """
+    where = Path(root) if root is not None else Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "-C", str(where), "rev-parse", "HEAD"], capture_output=True,
+                                text=True, timeout=10, check=True).stdout.strip()
+        status = subprocess.run(["git", "-C", str(where), "status", "--porcelain", "--untracked-files=no"],
+                                capture_output=True, text=True, timeout=10, check=True).stdout
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": commit or None, "dirty": bool(status.strip())}
+
+
+def _result(matches: list[dict[str, Any]], code: dict[str, Any], complete: bool) -> dict[str, Any]:
+    return {"profiles": aggregate(matches), "matches": matches, "pairings": compare_pairings(matches),
+            "code": code, "complete": complete}
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _resumable(path: Path, code: dict[str, Any], seconds: float, players: int,
+               scheduled: set[tuple[int, str, str]]) -> list[dict[str, Any]]:
+    """The matches of an earlier, interrupted run of this experiment (``--resume``); ConfigError if it differs."""
+    try:
+        earlier = json.loads(path.read_text())
+        matches = earlier["matches"]
+        if not isinstance(matches, list):
+            raise TypeError("matches is not a list")
+    except FileNotFoundError:
+        return []
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"--resume: {path} is not an experiment.json ({exc})") from None
+    if earlier.get("code") != code:
+        raise ConfigError(f"--resume: {path} was played by {earlier.get('code')}, this checkout is {code}")
+    for m in matches:
+        if m.get("sim_seconds") is not None and round(float(m["sim_seconds"])) != round(seconds):
+            raise ConfigError(f"--resume: {path} holds {m['sim_seconds']} s games, not {seconds} s")
+        if m.get("players") is not None and m["players"] != players:
+            raise ConfigError(f"--resume: {path} holds {m['players']}-player teams, not {players}")
+        if (m["seed"], m["left_profile"], m["right_profile"]) not in scheduled:
+            raise ConfigError(f"--resume: {path} holds seed {m['seed']}: {m['left_profile']} vs "
+                              f"{m['right_profile']}, which this experiment does not schedule")
+    return matches
+
+
 async def run_hero_experiment(
     games: int,
     seconds: float,
@@ -175,18 +287,29 @@ async def run_hero_experiment(
     base_seed: int = 0,
     pairings: Sequence[tuple[str, str]] = DEFAULT_PAIRINGS,
     out_dir: str = "",
+    resume: bool = False,
 ) -> dict[str, Any]:
-    """Play the experiment's games one after the other; returns ``{"profiles", "matches"}``.
+    """Play the experiment's games one after the other; returns ``{"profiles", "matches", "pairings", ...}``.
 
-    The same JSON is written to ``<experiment dir>/experiment.json``.
+    The same JSON is written to ``<experiment dir>/experiment.json`` after
+    every game. ``resume``: keep the matches of that file and play only the
+    others (module docstring, "Reproducibility").
     """
     from deploy.game import GamePlan, TeamPlan, run_game
 
     root = Path(out_dir or f"runs/experiment-hero-{time.strftime('%Y%m%d-%H%M%S')}")
     root.mkdir(parents=True, exist_ok=True)
+    path = root / "experiment.json"
+    code = code_version()
     plan_games = schedule(games, base_seed, pairings)
-    matches = []
+    scheduled = {(g.seed, g.left, g.right) for g in plan_games}
+    matches = _resumable(path, code, seconds, players, scheduled) if resume else []
+    done = {(m["seed"], m["left_profile"], m["right_profile"]) for m in matches}
     for n, g in enumerate(plan_games, 1):
+        if (g.seed, g.left, g.right) in done:
+            print(f"[{n}/{len(plan_games)}] seed {g.seed}: {g.left} vs {g.right}: played already",
+                  file=sys.stderr, flush=True)
+            continue
         print(f"[{n}/{len(plan_games)}] seed {g.seed}: {g.left} vs {g.right}", file=sys.stderr, flush=True)
         plan = GamePlan(
             seconds=seconds, fast=fast, seed=g.seed, layout=layout,
@@ -197,22 +320,35 @@ async def run_hero_experiment(
         if summary.get("interrupted"):
             raise KeyboardInterrupt
         record = match_record(g, summary)
+        record["players"] = players
         matches.append(record)
+        # Rewritten after every game: an interrupted experiment keeps what it played (--resume).
+        _write_atomically(path, json.dumps(_result(matches, code, complete=False), indent=2))
         print(f"    score {record['score'][0]}:{record['score'][1]}  single hero "
               f"{record['left']['single_hero_fraction']} / {record['right']['single_hero_fraction']}",
               file=sys.stderr, flush=True)
-    result = {"profiles": aggregate(matches), "matches": matches}
-    (root / "experiment.json").write_text(json.dumps(result, indent=2))
-    print(f"experiment: {root}/experiment.json", file=sys.stderr, flush=True)
+    matches.sort(key=lambda m: (m["seed"], m["left_profile"], m["right_profile"]))
+    result = _result(matches, code, complete=True)
+    _write_atomically(path, json.dumps(result, indent=2))
+    print(f"experiment: {path}", file=sys.stderr, flush=True)
     return result
 
 
-def merge_results(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def merge_results(results: Sequence[dict[str, Any]], allow_mixed_code: bool = False) -> dict[str, Any]:
     """One experiment from the ``{"profiles", "matches"}`` of several (module docstring, ``--merge``)."""
     matches: list[dict[str, Any]] = []
     seen: set[tuple[Any, ...]] = set()
     lengths = set()
+    commits: set[str] = set()
+    unknown = 0
+    dirty = False
     for result in results:
+        code = result.get("code") or {}
+        if code.get("commit"):
+            commits.add(code["commit"])
+            dirty = dirty or bool(code.get("dirty"))
+        else:
+            unknown += 1
         for m in result["matches"]:
             key = (m["seed"], m["left_profile"], m["right_profile"])
             if key in seen:
@@ -223,8 +359,13 @@ def merge_results(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
             matches.append(m)
     if len(lengths) > 1:
         raise ConfigError(f"the experiments played games of different lengths ({sorted(lengths)} s)")
+    if len(commits) > 1 and not allow_mixed_code:
+        raise ConfigError(f"the experiments were played by different commits ({', '.join(sorted(commits))}); "
+                          "--allow-mixed-code merges them anyway")
     matches.sort(key=lambda m: (m["seed"], m["left_profile"], m["right_profile"]))
-    return {"profiles": aggregate(matches), "matches": matches}
+    code_out = {"commit": next(iter(commits)) if len(commits) == 1 else None, "commits": sorted(commits),
+                "dirty": dirty, "parts": len(results), "unknown_parts": unknown}
+    return _result(matches, code_out, complete=all(r.get("complete", True) for r in results))
 
 
 def print_table(result: dict[str, Any]) -> None:
@@ -233,6 +374,10 @@ def print_table(result: dict[str, Any]) -> None:
     print(f"{'profile':<9} " + " ".join(f"{c:>34}" for c in cols))
     for profile, fig in result["profiles"].items():
         print(f"{profile:<9} " + " ".join(f"{str(fig[c]):>34}" for c in cols))
+    for name, row in result.get("pairings", {}).items():
+        print(f"{name}: {row['games']} games, {row['wins']} won {row['draws']} drawn {row['losses']} lost, "
+              f"goal difference {row['goal_difference']:+d}, single Hero better in {row['single_hero_better']} "
+              f"(mean difference {row['single_hero_difference']} ± {row['single_hero_difference_se']})")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -252,8 +397,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "voting:voting,nearest:nearest,no-comm:no-comm)")
     p.add_argument("--run-dir", default="", help="the experiment directory (default runs/experiment-hero-<time>)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on the last line of stdout")
+    p.add_argument("--resume", action="store_true",
+                   help="keep the games the run dir's experiment.json already holds and play only the others")
     p.add_argument("--merge", nargs="+", default=None, metavar="EXPERIMENT_JSON",
                    help="play nothing: aggregate the matches of these experiment.json files as one experiment")
+    p.add_argument("--allow-mixed-code", action="store_true",
+                   help="with --merge: accept parts played by different commits")
     args = p.parse_args(list(argv) if argv is not None else None)
     setup_logging("warning")
     if args.merge:
@@ -268,7 +417,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ConfigError(f"--merge {path}: not an experiment.json ({exc})") from None
             parts.append(part)
         try:
-            result = merge_results(parts)
+            result = merge_results(parts, allow_mixed_code=args.allow_mixed_code)
         except (KeyError, TypeError) as exc:
             raise ConfigError(f"--merge: a match lacks its fields ({exc})") from None
         if args.json:
@@ -277,8 +426,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print_table(result)
         return 0
     pairings = parse_pairings(args.pairings) if args.pairings else DEFAULT_PAIRINGS
+    if args.resume and not args.run_dir:
+        raise ConfigError("--resume needs the --run-dir of the experiment to resume")
     result = asyncio.run(run_hero_experiment(
         args.games, args.seconds, args.fast, args.players, args.layout, args.seed, pairings, args.run_dir,
+        resume=args.resume,
     ))
     if args.json:
         print(json.dumps(result))

@@ -283,7 +283,8 @@ def test_one_tiny_experiment_runs_end_to_end(tmp_path):
     )
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout.strip().splitlines()[-1])
-    assert set(result) == {"profiles", "matches"}
+    assert set(result) == {"profiles", "matches", "pairings", "code", "complete"}  # the issue's two, and beside them
+    assert result["complete"] is True and result["pairings"]["voting vs no-comm"]["games"] == 1
     assert set(result["profiles"]) == {"voting", "no-comm"}
     for figures in result["profiles"].values():
         # the issue's keys, and beside them the figures under the rule's variants
@@ -346,3 +347,104 @@ def test_experiments_played_in_parts_merge_into_one_and_overlaps_are_refused(tmp
     assert main(["hero", "--merge", str(a), str(b), "--json"]) == 0
     with pytest.raises(ConfigError, match="not an experiment.json"):
         main(["hero", "--merge", str(a), str(bad)])
+
+
+# --- the experiment's bookkeeping: comparisons, the code that played, resuming -----------------------------------
+def _matches(scores, pairing=("voting", "no-comm"), heroes=((0.9, 0.8),)):
+    games = schedule(len(scores), 0, [pairing])
+    out = []
+    for i, (g, score) in enumerate(zip(games, scores)):
+        mine, theirs = heroes[i % len(heroes)]
+        vs = (hero(mine, 0.5, 1, 0.1), hero(theirs, 0.6, 0, None))
+        left_h, right_h = vs if g.left == pairing[0] else vs[::-1]
+        out.append(match_record(g, fake_summary(g.left, g.right, score, left_h, right_h)))
+    return out
+
+
+def test_pairings_compare_two_profiles_game_by_game_from_the_first_profile_s_view():
+    from deploy.experiment import compare_pairings
+    # left:right scores; voting plays right on odd seeds, so seed 1's 0:2 is a voting win
+    matches = _matches([(1, 0), (0, 2), (0, 1), (0, 0)], heroes=((0.9, 0.8), (0.7, 0.75)))
+    matches += [match_record(schedule(1, 0, [("voting", "voting")])[0],
+                             fake_summary("voting", "voting", (3, 0), hero(1.0, 0, 0, None), hero(0.5, 0, 0, None)))]
+    got = compare_pairings(matches)
+    assert list(got) == ["voting vs no-comm"]  # self-play compares nothing
+    row = got["voting vs no-comm"]
+    assert (row["games"], row["wins"], row["draws"], row["losses"]) == (4, 2, 1, 1)
+    assert row["goal_difference"] == 1 + 2 - 1 + 0
+    assert row["single_hero_better"] == 2  # seeds 0 and 2 (0.9 > 0.8), not 1 and 3 (0.7 < 0.75)
+    assert row["single_hero_difference"] == pytest.approx((0.1 - 0.05 + 0.1 - 0.05) / 4)
+    # differences 0.1, -0.05, 0.1, -0.05: sample sd 0.0866, over sqrt(4)
+    assert row["single_hero_difference_se"] == pytest.approx(0.0866025 / 2, abs=1e-5)
+    # a pairing named either way round is the same entry
+    assert list(compare_pairings(_matches([(0, 0)], pairing=("no-comm", "voting")))) == ["voting vs no-comm"]
+
+
+def test_merging_parts_of_different_commits_is_refused_unless_asked_and_unknown_parts_are_counted():
+    from deploy.experiment import merge_results
+    m = _matches([(1, 0), (0, 0), (0, 1), (2, 0)])
+    a = {"matches": m[:2], "code": {"commit": "a" * 40, "dirty": False}}
+    b = {"matches": m[2:3], "code": {"commit": "b" * 40, "dirty": True}}
+    old = {"matches": m[3:]}  # a file from before ``code`` was recorded
+    with pytest.raises(ConfigError, match="different commits"):
+        merge_results([a, b])
+    mixed = merge_results([a, b], allow_mixed_code=True)
+    assert mixed["code"] == {"commit": None, "commits": ["a" * 40, "b" * 40], "dirty": True, "parts": 2,
+                             "unknown_parts": 0}
+    same = merge_results([a, old])
+    assert same["code"]["commit"] == "a" * 40 and same["code"]["unknown_parts"] == 1
+    assert same["complete"] is True and len(same["matches"]) == 3
+
+
+def test_the_code_version_is_the_checkout_s_commit_and_none_outside_git(tmp_path):
+    from deploy.experiment import code_version
+    here = code_version()
+    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode == 0:
+        assert here["commit"] == head.stdout.strip() and isinstance(here["dirty"], bool)
+    assert code_version(tmp_path) == {"commit": None, "dirty": None}
+
+
+def test_an_interrupted_experiment_keeps_its_games_and_resume_plays_only_the_rest(tmp_path, monkeypatch):
+    import asyncio
+    import deploy.experiment as experiment
+    import deploy.game as game
+    played, crashes = [], [2]  # the seed whose game crashes, once
+
+    async def fake_run_game(plan):
+        played.append(plan.seed)
+        left, right = (t.profile for t in plan.teams)
+        if plan.seed in crashes:
+            crashes.remove(plan.seed)
+            raise RuntimeError("the machine went down")
+        return dict(fake_summary(left, right, (plan.seed, 0), hero(0.9, 0.5, 0, None), hero(0.8, 0.5, 0, None)),
+                    sim_seconds=plan.seconds)
+
+    monkeypatch.setattr(game, "run_game", fake_run_game)
+    monkeypatch.setattr(experiment, "code_version", lambda root=None: {"commit": "c" * 40, "dirty": False})
+    run = lambda **kw: asyncio.run(experiment.run_hero_experiment(
+        4, 60.0, True, 11, base_seed=0, pairings=[("voting", "no-comm")], out_dir=str(tmp_path), **kw))
+    with pytest.raises(RuntimeError, match="went down"):
+        run()
+    kept = json.loads((tmp_path / "experiment.json").read_text())
+    assert kept["complete"] is False and [m["seed"] for m in kept["matches"]] == [0, 1]
+    played.clear()
+    result = run(resume=True)
+    assert played == [2, 3]  # seeds 0 and 1 are not played again
+    assert result["complete"] is True and [m["seed"] for m in result["matches"]] == [0, 1, 2, 3]
+    assert json.loads((tmp_path / "experiment.json").read_text()) == result
+    # another checkout, another length of game, or games this schedule does not hold: refused
+    monkeypatch.setattr(experiment, "code_version", lambda root=None: {"commit": "d" * 40, "dirty": False})
+    with pytest.raises(ConfigError, match="played by"):
+        run(resume=True)
+    monkeypatch.setattr(experiment, "code_version", lambda root=None: {"commit": "c" * 40, "dirty": False})
+    with pytest.raises(ConfigError, match="30"):
+        asyncio.run(experiment.run_hero_experiment(4, 30.0, True, 11, pairings=[("voting", "no-comm")],
+                                                   out_dir=str(tmp_path), resume=True))
+    with pytest.raises(ConfigError, match="does not schedule"):
+        asyncio.run(experiment.run_hero_experiment(2, 60.0, True, 11, pairings=[("voting", "no-comm")],
+                                                   out_dir=str(tmp_path), resume=True))
+    # without --resume the run starts over
+    played.clear()
+    run()
+    assert played == [0, 1, 2, 3]
