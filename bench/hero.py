@@ -56,14 +56,9 @@ next standing player within ``TOUCH_M`` (0.35 m) of the ball, from
 the kicker's side; a kick nobody touches that soon counts as not kept),
 and the same for the soft kicks (the ball slower than ``SOFT_KICK_MPS``, 5
 m/s, after it: passes, the full kick being 6 m/s +- 8 %), ``soft_kicks``
-and ``soft_kept_fraction``; ``shots`` (kicks whose free roll, v / k with
-the ball's decay k of :mod:`shared.ball_roll`, reaches the opponent goal
-line) and ``on_target`` (those crossing it inside the goal mouth).
-``territory.<side>``: ``attacking_third_fraction``, the share of the
-cycles with the ball in the side's attacking third (beyond L/6 past the
-centre line), and ``mean_ball_advance_m``, the ball's mean x toward the
-side's opponent goal (world frame: left attacks +x). Goals need shots and
-the ball in the attacking third; these say which one a game lacked.
+and ``soft_kept_fraction``. Per side, ``play`` is the game summary's
+(:meth:`deploy.evaluation.GameEvaluator.play_summary`): kicks, shots, shots
+on target and the ball's territory.
 
 ``--trace`` also writes the per-cycle records (JSON lines) for a closer look;
 each carries ``elected``, the Hero most of the side's agents elect in that
@@ -91,7 +86,6 @@ import numpy as np
 import deploy.game as game
 from deploy.evaluation import GameEvaluator, HeroRule, first_to_meet, meeting_times
 from shared import ball_roll, keys
-from shared.field import SIMSPARK_FIELD, FieldModel
 from shared.schemas import AgentTruth, GroundTruth, SchemaError, TeamAgreement, decode
 from services.coordinator.hero_vote import GOALIE_UNUM
 
@@ -238,12 +232,11 @@ def analyse(records: list[dict[str, Any]], side: str, rule: HeroRule = HeroRule(
     }
 
 
-def play_stats(records: list[dict[str, Any]], field: FieldModel = SIMSPARK_FIELD) -> dict[str, Any]:
-    """``contested_fraction``, ``longest_contest_s``, ``kicks_per_min``, ``kicks``, ``territory`` (module docstring).
+def play_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """``contested_fraction``, ``longest_contest_s`` and ``kicks_per_min`` of the game (module docstring).
 
     Only cycles with a record of both sides count; a gap in the cycles ends
-    a contest and is not a kick. ``field``: the game's field (m), for the
-    thirds and the goal mouth.
+    a contest and is not a kick.
     """
     by_side: dict[str, dict[int, dict[str, Any]]] = defaultdict(dict)
     for r in records:
@@ -251,7 +244,7 @@ def play_stats(records: list[dict[str, Any]], field: FieldModel = SIMSPARK_FIELD
     cycles = sorted(set(by_side["left"]) & set(by_side["right"]))
     if not cycles:
         return {"contested_fraction": None, "longest_contest_s": None, "kicks_per_min": None, "cycles": 0,
-                "kicks": {}, "territory": {}}
+                "kicks": {}}
 
     def nearest(r: dict[str, Any]) -> float:
         bx, by = r["ball"]
@@ -259,8 +252,7 @@ def play_stats(records: list[dict[str, Any]], field: FieldModel = SIMSPARK_FIELD
 
     contested = run_len = longest = kicks = 0
     prev_cycle, prev_speed = None, None
-    kick_events: list[tuple[int, str, float, tuple[float, float], tuple[float, float]]] = []
-    # (cycle, kicker's side, ball speed after, ball, ball velocity)
+    kick_events: list[tuple[int, str, float]] = []  # (cycle, kicker's side, ball speed after)
     for c in cycles:
         left, right = by_side["left"][c], by_side["right"][c]
         consecutive = prev_cycle is not None and c == prev_cycle + 1
@@ -274,8 +266,7 @@ def play_stats(records: list[dict[str, Any]], field: FieldModel = SIMSPARK_FIELD
         if consecutive and speed - prev_speed > KICK_RISE_MPS:
             kicks += 1
             before = by_side["left"][prev_cycle], by_side["right"][prev_cycle]
-            kick_events.append((c, "left" if nearest(before[0]) <= nearest(before[1]) else "right", speed,
-                                tuple(left["ball"]), tuple(left["ball_v"])))
+            kick_events.append((c, "left" if nearest(before[0]) <= nearest(before[1]) else "right", speed))
         prev_cycle, prev_speed = c, speed
     minutes = len(cycles) * CYCLE_S / 60.0
     return {
@@ -283,47 +274,16 @@ def play_stats(records: list[dict[str, Any]], field: FieldModel = SIMSPARK_FIELD
         "longest_contest_s": round(longest * CYCLE_S, 3),
         "kicks_per_min": round(kicks / minutes, 2),
         "cycles": len(cycles),
-        "kicks": _kick_outcomes(kick_events, cycles, by_side, nearest, field),
-        "territory": _territory([by_side["left"][c]["ball"][0] for c in cycles], field),
+        "kicks": _kick_outcomes(kick_events, cycles, by_side, nearest),
     }
 
 
-def _territory(ball_x: list[float], field: FieldModel) -> dict[str, dict[str, float]]:
-    """``territory.<side>`` of :func:`play_stats` (module docstring); ``ball_x`` world frame (m)."""
-    third = field.half_length / 3.0
-    out = {}
-    for side, sign in (("left", 1.0), ("right", -1.0)):
-        advance = [sign * x for x in ball_x]
-        out[side] = {"attacking_third_fraction": round(sum(a > third for a in advance) / len(advance), 4),
-                     "mean_ball_advance_m": round(sum(advance) / len(advance), 3)}
-    return out
-
-
-def _shot(ball: tuple[float, float], velocity: tuple[float, float], side: str,
-          field: FieldModel) -> tuple[bool, bool]:
-    """(a shot, on target): the ball's free roll from ``ball`` reaches ``side``'s opponent goal line (inside the mouth)."""
-    goal_x = field.half_length if side == "left" else -field.half_length
-    vx, vy = velocity
-    if vx * goal_x <= 0.0:  # rolling away from that goal
-        return False, False
-    # The free roll covers (1 - exp(-k t)) / k of the kick's velocity: it gets to the line when the
-    # kick's own speed would take t_line <= 1 / k there.
-    t_line = (goal_x - ball[0]) / vx
-    if t_line < 0.0 or t_line > 1.0 / ball_roll.BALL_DECAY_PER_S:
-        return False, False
-    return True, abs(ball[1] + vy * t_line) < field.goal_half_width
-
-
-def _kick_outcomes(kick_events, cycles, by_side, nearest, field: FieldModel) -> dict[str, dict[str, Any]]:
+def _kick_outcomes(kick_events, cycles, by_side, nearest) -> dict[str, dict[str, Any]]:
     """``kicks.<side>`` of :func:`play_stats` (module docstring)."""
     kept: dict[str, list[bool]] = {"left": [], "right": []}
     soft: dict[str, list[bool]] = {"left": [], "right": []}
-    shots: dict[str, list[bool]] = {"left": [], "right": []}
     index = {c: i for i, c in enumerate(cycles)}
-    for c, side, speed, ball, velocity in kick_events:
-        shot, on_target = _shot(ball, velocity, side, field)
-        if shot:
-            shots[side].append(on_target)
+    for c, side, speed in kick_events:
         toucher = None
         for c2 in cycles[index[c]:]:
             if c2 - c > KEPT_WITHIN_S / CYCLE_S:
@@ -343,8 +303,7 @@ def _kick_outcomes(kick_events, cycles, by_side, nearest, field: FieldModel) -> 
         return round(sum(xs) / len(xs), 3) if xs else None
 
     return {s: {"kicks": len(kept[s]), "kept_fraction": share(kept[s]), "soft_kicks": len(soft[s]),
-                "soft_kept_fraction": share(soft[s]), "shots": len(shots[s]), "on_target": sum(shots[s])}
-            for s in ("left", "right")}
+                "soft_kept_fraction": share(soft[s])} for s in ("left", "right")}
 
 
 def rescore(records: Iterable[dict[str, Any]], rule: HeroRule = HeroRule()) -> dict[str, Any]:
@@ -367,6 +326,7 @@ def rescore(records: Iterable[dict[str, Any]], rule: HeroRule = HeroRule()) -> d
     out: dict[str, Any] = {"play": play_stats(evaluator.records), "sides": {}}
     for side in sorted({r["side"] for r in evaluator.records}):
         out["sides"][side] = {"profile": None, "goals": None, "hero": evaluator.hero_summary(side),
+                              "play": evaluator.play_summary(side),
                               **analyse(evaluator.records, side, rule)}
     return out
 
@@ -397,8 +357,9 @@ def run(argv: Sequence[str] | None = None) -> None:
     monitor_class = game.GameMonitor
 
     class TracingMonitor(monitor_class):  # type: ignore[misc, valid-type]
-        def __init__(self) -> None:
-            super().__init__()
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            evaluator.play.field = self.evaluator.play.field  # the game's field, for shots and thirds
             self.evaluator = evaluator
 
         def start(self, session) -> None:
@@ -435,6 +396,7 @@ def run(argv: Sequence[str] | None = None) -> None:
     for side in ("left", "right"):
         team = summary["teams"][side]
         out["sides"][side] = {"profile": team["profile"], "goals": team["goals"], "hero": team["hero"],
+                              "play": team.get("play"),
                               **analyse(evaluator.records, side)}
     print(json.dumps(out))
 

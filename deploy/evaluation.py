@@ -18,7 +18,17 @@ Figures (metres, degrees, m/s):
   (share of PlayOn cycles where exactly one of the side's players acts as
   Hero, by :func:`acting_heroes`: measured from the truth, not
   self-declared) and ``mean_players_near_ball`` (the side's players within
-  ``near_ball_m`` = 1 m of the ball, mean over PlayOn cycles).
+  ``near_ball_m`` = 1 m of the ball, mean over PlayOn cycles);
+* per side, :meth:`GameEvaluator.play_summary` (:class:`PlayTally`):
+  ``kicks`` (a rise of the ball's speed by more than ``KICK_RISE_MPS`` from
+  one PlayOn cycle to the next, credited to the side of the standing player
+  nearest the ball the cycle before), ``shots`` (kicks whose free roll
+  reaches the opponent goal line, :func:`free_roll_shot`), ``on_target``
+  (inside the goal mouth), ``attacking_third_fraction`` (PlayOn cycles with
+  the ball beyond L/6 past the centre line toward the side's opponent goal)
+  and ``mean_ball_advance_m`` (the ball's mean x toward that goal). Goals
+  need shots and the ball in the attacking third: these say which a team
+  lacked in a 0:0.
 
 Who acts as Hero (:class:`HeroRule`; ground truth, global frame, the ball on
 the ground plane). Only standing players (not fallen, not getting up) act;
@@ -82,6 +92,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared import ball_roll
+from shared.field import SIMSPARK_FIELD, FieldModel
 from shared.schemas import EstimateLog, GroundTruth
 
 #: the server's cycle (s)
@@ -282,9 +293,84 @@ def players_near_ball(truth: GroundTruth, side: str, radius_m: float = HeroRule.
     return int(np.count_nonzero(np.hypot(xy[:, 0] - bx, xy[:, 1] - by) <= radius_m))
 
 
+#: a rise of the ball's speed above this from one cycle to the next (m/s) is a kick
+KICK_RISE_MPS = 1.0
+
+
+def free_roll_shot(ball: tuple[float, float], velocity: tuple[float, float], goal_x: float,
+                   goal_half_width: float, decay_per_s: float = ball_roll.BALL_DECAY_PER_S) -> tuple[bool, bool]:
+    """(a shot, on target): the ball rolling freely from ``ball`` at ``velocity`` gets to the line ``x = goal_x``.
+
+    Metres and m/s, one frame for all. The free roll covers ``v (1 -
+    exp(-k t)) / k``, at most ``v / k``: it reaches the line at ``t_line``
+    (at the kick's own speed) only when ``t_line <= 1 / k``. On target: it
+    crosses the line with ``|y| < goal_half_width``. Nobody in the way is
+    assumed: a shot is the kick's intent, not its outcome.
+    """
+    vx, vy = velocity
+    if vx == 0.0 or (goal_x - ball[0]) / vx < 0.0:
+        return False, False
+    t_line = (goal_x - ball[0]) / vx
+    if t_line > 1.0 / decay_per_s:
+        return False, False
+    return True, abs(ball[1] + vy * t_line) < goal_half_width
+
+
+class PlayTally:
+    """Per side, over the PlayOn cycles: kicks, shots, shots on target, and where the ball was (module docstring)."""
+
+    def __init__(self, field: FieldModel = SIMSPARK_FIELD) -> None:
+        self.field = field
+        self.cycles = 0
+        self.kicks = {"left": 0, "right": 0}
+        self.shots = {"left": 0, "right": 0}
+        self.on_target = {"left": 0, "right": 0}
+        self._third_cycles = {"left": 0, "right": 0}
+        self._advance_sum = {"left": 0.0, "right": 0.0}
+        self._previous: GroundTruth | None = None
+
+    def on_cycle(self, truth: GroundTruth) -> None:
+        """One PlayOn cycle's truth (global frame: left attacks +x), each cycle once."""
+        bx, by = truth.ball[0], truth.ball[1]
+        self.cycles += 1
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            advance = sign * bx
+            self._advance_sum[side] += advance
+            self._third_cycles[side] += int(advance > self.field.half_length / 3.0)
+        before, self._previous = self._previous, truth
+        if before is None or truth.cycle != before.cycle + 1:
+            return  # a gap (another play mode between): no kick across it
+        speed = math.hypot(truth.ball_velocity[0], truth.ball_velocity[1])
+        if speed - math.hypot(before.ball_velocity[0], before.ball_velocity[1]) <= KICK_RISE_MPS:
+            return
+        standing = [a for a in before.agents if not a.fallen]
+        if not standing:
+            return
+        kicker = min(standing, key=lambda a: math.hypot(a.x - before.ball[0], a.y - before.ball[1]))
+        side = kicker.side
+        self.kicks[side] += 1
+        goal_x = self.field.half_length if side == "left" else -self.field.half_length
+        shot, on_target = free_roll_shot((bx, by), truth.ball_velocity[:2], goal_x, self.field.goal_half_width)
+        self.shots[side] += int(shot)
+        self.on_target[side] += int(on_target)
+
+    def summary(self, side: str) -> dict:
+        n = self.cycles
+        return {
+            "kicks": self.kicks[side],
+            "shots": self.shots[side],
+            "on_target": self.on_target[side],
+            "attacking_third_fraction": round(self._third_cycles[side] / n, 5) if n else None,
+            "mean_ball_advance_m": round(self._advance_sum[side] / n, 3) if n else None,
+        }
+
+
 class GameEvaluator:
-    def __init__(self, hero_rule: HeroRule = HeroRule(), estimate_modes: frozenset[str] | None = frozenset({"PlayOn"})) -> None:
+    def __init__(self, hero_rule: HeroRule = HeroRule(), estimate_modes: frozenset[str] | None = frozenset({"PlayOn"}),
+                 field: FieldModel = SIMSPARK_FIELD) -> None:
         self._truth: OrderedDict[int, GroundTruth] = OrderedDict()
+        #: kicks, shots and territory per side (the game's field: its goal mouth and thirds)
+        self.play = PlayTally(field)
         self.hero_rule = hero_rule
         #: the play modes whose cycles score the estimates (None: every cycle, e.g. on a server
         #: someone else referees, which may never leave BeforeKickOff)
@@ -335,6 +421,7 @@ class GameEvaluator:
                 self.no_hero_cycles[side] += int(not heroes)
                 self.near_ball_sum[side] += players_near_ball(truth, side, self.hero_rule.near_ball_m)
                 self.hero_reasons[side][reason] += 1
+            self.play.on_cycle(truth)
         self._truth[truth.cycle] = truth
         while len(self._truth) > TRUTH_WINDOW_CYCLES:
             self._truth.popitem(last=False)
@@ -404,6 +491,10 @@ class GameEvaluator:
             # the share of the PlayOn cycles for each hero_cycle_reason, most frequent first
             "breakdown": {k: round(c / n, 5) for k, c in self.hero_reasons[side].most_common()} if n else {},
         }
+
+    def play_summary(self, side: str) -> dict:
+        """``side``'s kicks, shots, shots on target and territory (module docstring; :class:`PlayTally`)."""
+        return self.play.summary(side)
 
     def summary(self) -> dict:
         pose = self.pose_err

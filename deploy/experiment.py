@@ -13,11 +13,14 @@ Aggregation (:func:`aggregate`), per profile over every side it played
 ``single_hero_fraction_strict``, only the nearest player chasing, and
 ``single_hero_fraction_nearest_chase``, the rule without the first to the
 ball: :mod:`deploy.evaluation`'s rule 4),
-``mean_players_near_ball``, ``agreement_s`` averaged over the sides that
-have the figure (None when none has); ``role_conflicts`` summed (the
-observer's conflict onsets); ``games`` the number of games the profile played
+``mean_players_near_ball``, ``agreement_s`` and ``attacking_third_fraction``
+averaged over the sides that have the figure (None when none has);
+``role_conflicts`` (the observer's conflict onsets), ``shots`` and
+``on_target`` summed; ``games`` the number of games the profile played
 in. The figures of one side are those of ``teams.<side>.hero`` in the game's
-summary (see :mod:`deploy.evaluation` and :mod:`services.coordinator.observer`).
+summary, and ``shots``, ``on_target`` and ``attacking_third_fraction`` those
+of its ``teams.<side>.play`` (see :mod:`deploy.evaluation` and
+:mod:`services.coordinator.observer`).
 
 Output: progress on stderr, the JSON ``{"profiles": {...}, "matches": [...]}``
 as the last line of stdout (``--json``) or a table.
@@ -88,7 +91,9 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str], ...] = (
 )
 #: averaged per profile; the rest of the figures are summed
 _AVERAGED = ("single_hero_fraction", "single_hero_fraction_strict", "single_hero_fraction_nearest_chase",
-             "mean_players_near_ball", "agreement_s")
+             "mean_players_near_ball", "agreement_s", "attacking_third_fraction")
+#: summed per profile over the sides that have the figure (None when none has)
+_SUMMED = ("role_conflicts", "shots", "on_target")
 
 
 def parse_pairings(text: str) -> tuple[tuple[str, str], ...]:
@@ -133,6 +138,7 @@ def side_figures(summary: dict[str, Any], side: str) -> dict[str, Any]:
     other = "right" if side == "left" else "left"
     mine = teams[side]
     hero = mine.get("hero", {})
+    play = mine.get("play") or {}
     return {
         "profile": mine["profile"],
         "goals_for": int(mine.get("goals", 0)),
@@ -143,6 +149,10 @@ def side_figures(summary: dict[str, Any], side: str) -> dict[str, Any]:
         "mean_players_near_ball": hero.get("mean_players_near_ball"),
         "role_conflicts": hero.get("role_conflicts"),
         "agreement_s": hero.get("agreement_s"),
+        # kicks at the goal and where the ball was (the summary's teams.<side>.play; None in older summaries)
+        "shots": play.get("shots"),
+        "on_target": play.get("on_target"),
+        "attacking_third_fraction": play.get("attacking_third_fraction"),
     }
 
 
@@ -177,14 +187,16 @@ def aggregate(matches: Iterable[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         for name in _AVERAGED:
             values = [r[name] for r in rows if r.get(name) is not None]
             figures[name] = round(sum(values) / len(values), 5) if values else None
-        conflicts = [r["role_conflicts"] for r in rows if r.get("role_conflicts") is not None]
-        figures["role_conflicts"] = sum(conflicts) if conflicts else None
+        for name in _SUMMED:
+            values = [r[name] for r in rows if r.get(name) is not None]
+            figures[name] = sum(values) if values else None
         figures["goals_for"] = sum(r["goals_for"] for r in rows)
         figures["goals_against"] = sum(r["goals_against"] for r in rows)
         figures["games"] = games[profile]
         out[profile] = {k: figures[k] for k in (
             "single_hero_fraction", "mean_players_near_ball", "role_conflicts", "agreement_s",
             "goals_for", "goals_against", "games", "single_hero_fraction_strict", "single_hero_fraction_nearest_chase",
+            "shots", "on_target", "attacking_third_fraction",
         )}
     return out
 

@@ -12,7 +12,9 @@ What runs, each in its own process group, logs in ``<run_dir>/logs``:
 The summary's ``teams.<side>.hero`` (and our team's at the top level,
 ``hero``): the ground-truth Hero figures of :mod:`deploy.evaluation` and the
 observer's ``role_conflicts`` (conflict onsets in PlayOn) and
-``agreement_s`` (median agreement episode, seconds).
+``agreement_s`` (median agreement episode, seconds); ``teams.<side>.play``:
+the side's kicks, shots, shots on target and the ball's territory
+(:class:`deploy.evaluation.PlayTally`).
 
 The deploy waits for every service's liveliness token, restarts a crashed
 process with backoff (counted), prints a one-line live status, and at the end
@@ -38,6 +40,7 @@ from pathlib import Path
 from typing import Any, Awaitable, Callable
 
 from shared import keys
+from shared.field import SIMSPARK_FIELD, FieldModel, field_by_name
 from shared.config import ConfigError, ZenohSettings, zenoh_config
 from shared.framing import frame
 from shared.schemas import EstimateLog, GameClock, GroundTruth, SchemaError, ServiceStatus, decode
@@ -182,13 +185,13 @@ def _sets(values: dict[str, Any]) -> list[str]:
 class GameMonitor:
     """The deploy's own view of the game over Zenoh: liveliness, clock and service status."""
 
-    def __init__(self) -> None:
+    def __init__(self, field: FieldModel = SIMSPARK_FIELD) -> None:
         self.alive: set[str] = set()
         self.clock: GameClock | None = None
         self.status: dict[str, ServiceStatus] = {}
         self.bad_payloads = 0
         self.token_drops = 0
-        self.evaluator = GameEvaluator()
+        self.evaluator = GameEvaluator(field=field)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._subs: list[Any] = []
 
@@ -577,6 +580,7 @@ def build_summary(
             },
         }
         summary["teams"][side]["hero"] = hero_summary(mon, team)
+        summary["teams"][side]["play"] = mon.evaluator.play_summary(side)
         channel = mon.status.get(keys.team_status(team.name, "channel_emulator"))
         if channel is not None:
             summary["teams"][side]["channel"] = channel_summary(channel)
@@ -753,7 +757,7 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
     (run_dir / "plan.json").write_text(json.dumps(asdict(plan), indent=2))
-    mon = GameMonitor()
+    mon = GameMonitor(field_by_name(plan.field_name))
     if plan.server_url:
         # Someone else's server: we do not referee it, and it may never leave BeforeKickOff.
         mon.evaluator.estimate_modes = None
@@ -882,6 +886,14 @@ def print_summary(summary: dict[str, Any], as_json: bool) -> None:
             f"services {sv['alive']}/{sv['expected']} alive, {sv['restarts']} restarts  "
             f"percepts {t['percepts']['published']} ({t['percepts']['parse_errors']} parse errors)"
         )
+        hero, play = t.get("hero") or {}, t.get("play") or {}
+        if hero.get("single_hero_fraction") is not None:
+            print(f"        {t['profile']}: one Hero in {hero['single_hero_fraction']:.3f} of PlayOn cycles, "
+                  f"{hero['mean_players_near_ball']:.2f} players within 1 m of the ball, "
+                  f"{hero.get('role_conflicts')} role conflicts")
+        if play.get("attacking_third_fraction") is not None:
+            print(f"        {play['kicks']} kicks, {play['shots']} shots ({play['on_target']} on target), "
+                  f"the ball in its attacking third {play['attacking_third_fraction']:.0%} of PlayOn")
     faults = summary.get("faults")
     if faults and (faults["restarts"] or faults["router_restarts"] or faults["router_gaps"]):
         rec = faults["recovery_s"]

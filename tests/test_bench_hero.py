@@ -69,37 +69,6 @@ def test_play_stats_count_contested_cycles_their_longest_run_and_kicks():
     assert play_stats([])["contested_fraction"] is None
 
 
-def test_shots_are_kicks_whose_roll_reaches_the_goal_line_and_territory_is_where_the_ball_was():
-    from shared.field import SIMSPARK_FIELD
-    hl = SIMSPARK_FIELD.half_length
-    # Left kicks three times from 3 m before the right goal's line: at the mouth's centre (on target), wide of
-    # the post (a shot off target), and too softly to get there (1.5 m/s rolls 1.4 m). Right kicks once toward
-    # the left goal from 5 m, on target (a 6 m/s kick rolls 5.7 m).
-    kicks = {10: ((hl - 3.0, 0.0), (6.0, 0.0), "left"), 30: ((hl - 3.0, 0.0), (6.0, 4.0), "left"),
-             50: ((hl - 3.0, 0.0), (1.5, 0.0), "left"), 70: ((-hl + 5.0, 0.5), (-6.0, 0.0), "right")}
-    records, ball = [], (0.0, 0.0)
-    for c in range(1, 91):
-        kick, next_kick = kicks.get(c), kicks.get(c + 1)
-        if next_kick:  # the ball is put at the kick's spot the cycle before, the kicker beside it
-            ball = next_kick[0]
-        velocity = kick[1] if kick else (0.0, 0.0)
-        kicker = (next_kick or kick or (None, None, "left"))[2]
-        beside, away = (ball[0], ball[1] - 0.2), (ball[0], ball[1] + 5.0)
-        left = [(2, *(beside if kicker == "left" else away), False)]
-        right = [(2, *(beside if kicker == "right" else away), False)]
-        records.append(_record(c, "left", ball, velocity, left))
-        records.append(_record(c, "right", ball, velocity, right))
-    s = play_stats(records)
-    assert (s["kicks"]["left"]["kicks"], s["kicks"]["left"]["shots"], s["kicks"]["left"]["on_target"]) == (3, 2, 1)
-    assert (s["kicks"]["right"]["shots"], s["kicks"]["right"]["on_target"]) == (1, 1)
-    # the ball sat on the centre spot for 8 cycles, in left's attacking third for 60, in right's for the last 22
-    t = s["territory"]
-    assert t["left"]["attacking_third_fraction"] == round(60 / 90, 4)
-    assert t["right"]["attacking_third_fraction"] == round(22 / 90, 4)
-    assert t["left"]["mean_ball_advance_m"] == -t["right"]["mean_ball_advance_m"]
-    assert play_stats([])["territory"] == {}
-
-
 def test_first_to_ball_counts_whether_the_player_the_ball_rolls_to_acts_as_hero():
     from bench.hero import analyse
     # The ball rolls at 5 m/s toward +x from the kicker (8, beside it); the forward (11) waits down its path,
@@ -134,10 +103,8 @@ def test_kick_outcomes_say_which_side_touches_the_ball_next():
         records.append(_record(c, "left", ball, (speed, 0.0), left))
         records.append(_record(c, "right", ball, (speed, 0.0), right))
     k = play_stats(records)["kicks"]
-    assert k["left"] == {"kicks": 1, "kept_fraction": 1.0, "soft_kicks": 0, "soft_kept_fraction": None,
-                         "shots": 0, "on_target": 0}
-    assert k["right"] == {"kicks": 1, "kept_fraction": 0.0, "soft_kicks": 1, "soft_kept_fraction": 0.0,
-                          "shots": 0, "on_target": 0}
+    assert k["left"] == {"kicks": 1, "kept_fraction": 1.0, "soft_kicks": 0, "soft_kept_fraction": None}
+    assert k["right"] == {"kicks": 1, "kept_fraction": 0.0, "soft_kicks": 1, "soft_kept_fraction": 0.0}
     assert play_stats([])["kicks"] == {}
 
 
@@ -155,6 +122,7 @@ def test_a_trace_rescored_with_the_same_rule_gives_the_same_figures_and_another_
     again = rescore(ev.records)
     for side in ("left", "right"):
         assert again["sides"][side]["hero"] == ev.hero_summary(side)
+        assert again["sides"][side]["play"] == ev.play_summary(side)
         assert again["sides"][side]["first_to_ball"] == analyse(ev.records, side)["first_to_ball"]
     assert again["play"]["cycles"] == 39 and again["sides"]["left"]["profile"] is None
     # The rule of sessions 5-7 keeps the kicker as the Hero while 3 goes for the ball: 3, the first to

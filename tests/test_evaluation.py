@@ -70,3 +70,49 @@ def test_every_mode_counts_where_nobody_kicks_off_and_each_agent_is_reported():
     assert loc["per_agent"]["A/1"]["p95_m"] == pytest.approx(0.1, abs=1e-4)
     assert loc["per_agent"]["B/1"]["max_m"] == pytest.approx(0.0, abs=1e-6)
     assert GameEvaluator().summary()["localization"]["play_modes"] == ["PlayOn"]
+
+
+def test_play_tally_counts_kicks_shots_on_target_and_where_the_ball_was():
+    from deploy.evaluation import free_roll_shot
+    from shared.field import SIMSPARK_FIELD
+    hl = SIMSPARK_FIELD.half_length
+    # cycle -> (ball, velocity after, the kicker's side): left kicks from 3 m before the right goal's line at the
+    # mouth's centre (on target), wide of the post (a shot off target), and too softly to get there (1.5 m/s
+    # rolls 1.4 m); right kicks from 5 m before the left goal's line (a 6 m/s kick rolls 5.7 m): on target.
+    kicks = {10: ((hl - 3.0, 0.0), (6.0, 0.0), "left"), 30: ((hl - 3.0, 0.0), (6.0, 4.0), "left"),
+             50: ((hl - 3.0, 0.0), (1.5, 0.0), "left"), 70: ((-hl + 5.0, 0.5), (-6.0, 0.0), "right")}
+    ev, ball = GameEvaluator(), (0.0, 0.0)
+    for c in range(1, 91):
+        kick, next_kick = kicks.get(c), kicks.get(c + 1)
+        if next_kick:  # the ball is put at the kick's spot the cycle before, the kicker beside it
+            ball = next_kick[0]
+        velocity = kick[1] if kick else (0.0, 0.0)
+        kicker = (next_kick or kick or (None, None, "left"))[2]
+        beside, away = (ball[0], ball[1] - 0.2), (ball[0], ball[1] + 5.0)
+        agents = [AgentTruth("A", "left", 2, *(beside if kicker == "left" else away), 0.0),
+                  AgentTruth("B", "right", 2, *(beside if kicker == "right" else away), 0.0)]
+        ev.on_truth(GroundTruth(c, c * 0.02, 0.0, "PlayOn", (*ball, 0.04), (*velocity, 0.0), agents))
+    left, right = ev.play_summary("left"), ev.play_summary("right")
+    assert (left["kicks"], left["shots"], left["on_target"]) == (3, 2, 1)
+    assert (right["kicks"], right["shots"], right["on_target"]) == (1, 1, 1)
+    # the ball sat on the centre spot for 8 cycles, in left's attacking third for 60, in right's for the last 22
+    assert left["attacking_third_fraction"] == round(60 / 90, 5)
+    assert right["attacking_third_fraction"] == round(22 / 90, 5)
+    assert left["mean_ball_advance_m"] == -right["mean_ball_advance_m"] > 0
+    # no PlayOn cycle, no figures; a ball rolling away from the goal is no shot
+    assert GameEvaluator().play_summary("left")["attacking_third_fraction"] is None
+    assert free_roll_shot((hl - 1.0, 0.0), (-6.0, 0.0), hl, 1.05) == (False, False)
+    assert free_roll_shot((hl - 1.0, 0.0), (0.0, 6.0), hl, 1.05) == (False, False)
+
+
+def test_play_tally_sees_no_kick_across_a_gap_in_play_on():
+    agents = [AgentTruth("A", "left", 2, -0.2, 0.0, 0.0)]
+    ev = GameEvaluator()
+    ev.on_truth(GroundTruth(1, 0.02, 0.0, "PlayOn", (0.0, 0.0, 0.04), (0.0, 0.0, 0.0), agents))
+    ev.on_truth(GroundTruth(2, 0.04, 0.0, "KickOff_Left", (0.0, 0.0, 0.04), (0.0, 0.0, 0.0), agents))
+    ev.on_truth(GroundTruth(3, 0.06, 0.0, "PlayOn", (0.0, 0.0, 0.04), (6.0, 0.0, 0.0), agents))
+    assert ev.play_summary("left")["kicks"] == 0
+    ev.on_truth(GroundTruth(4, 0.08, 0.0, "PlayOn", (0.1, 0.0, 0.04), (6.0, 0.0, 0.0), agents))
+    ev.on_truth(GroundTruth(5, 0.10, 0.0, "PlayOn", (0.2, 0.0, 0.04), (0.0, 0.0, 0.0), agents))
+    ev.on_truth(GroundTruth(6, 0.12, 0.0, "PlayOn", (0.2, 0.0, 0.04), (6.0, 0.0, 0.0), agents))
+    assert ev.play_summary("left")["kicks"] == 1  # the rise at cycle 6, not the one across the kick-off

@@ -269,7 +269,8 @@ def test_aggregation_sums_goals_and_averages_fractions_per_profile():
     assert got["no-comm"] == {"single_hero_fraction": 0.4, "mean_players_near_ball": 2.2, "role_conflicts": 0,
                               "agreement_s": None, "goals_for": 0, "goals_against": 1, "games": 1,
                               "single_hero_fraction_strict": None,  # the fake summaries leave them out
-                              "single_hero_fraction_nearest_chase": None}
+                              "single_hero_fraction_nearest_chase": None, "shots": None, "on_target": None,
+                              "attacking_third_fraction": None}
     assert got["nearest"]["role_conflicts"] == 7 and got["nearest"]["goals_for"] == 1
 
 
@@ -290,7 +291,9 @@ def test_one_tiny_experiment_runs_end_to_end(tmp_path):
         # the keys, and beside them the figures under the rule's variants
         assert set(figures) == {"single_hero_fraction", "mean_players_near_ball", "role_conflicts", "agreement_s",
                                 "goals_for", "goals_against", "games", "single_hero_fraction_strict",
-                                "single_hero_fraction_nearest_chase"}
+                                "single_hero_fraction_nearest_chase", "shots", "on_target",
+                                "attacking_third_fraction"}
+        assert isinstance(figures["shots"], int)  # the summary's play block reached the experiment
         assert figures["games"] == 1
     (match,) = result["matches"]
     assert (match["seed"], match["left_profile"], match["right_profile"]) == (0, "voting", "no-comm")
@@ -302,6 +305,8 @@ def test_one_tiny_experiment_runs_end_to_end(tmp_path):
         assert team["services"]["alive"] == team["services"]["expected"] == 2 * 4 + 2  # the observer too
         assert team["hero"]["role_conflicts"] is not None  # its observer reported
     assert summary["hero"] == summary["teams"]["left"]["hero"]
+    assert set(summary["teams"]["left"]["play"]) == {"kicks", "shots", "on_target", "attacking_third_fraction",
+                                                     "mean_ball_advance_m"}
     assert json.loads((tmp_path / "exp" / "experiment.json").read_text()) == result
 
 
@@ -448,3 +453,20 @@ def test_an_interrupted_experiment_keeps_its_games_and_resume_plays_only_the_res
     played.clear()
     run()
     assert played == [0, 1, 2, 3]
+
+
+def test_shots_are_summed_and_the_attacking_third_averaged_per_profile():
+    games = schedule(2, 0, [("voting", "no-comm")])
+    summaries = []
+    for g, (mine, theirs) in zip(games, [((3, 1, 0.30), (1, 0, 0.10)), ((2, 2, 0.20), (0, 0, 0.25))]):
+        s = fake_summary(g.left, g.right, (0, 0), hero(0.9, 0.5, 0, None), hero(0.8, 0.5, 0, None))
+        by_profile = {"voting": mine, "no-comm": theirs}
+        for side in ("left", "right"):
+            shots, on_target, third = by_profile[s["teams"][side]["profile"]]
+            s["teams"][side]["play"] = {"shots": shots, "on_target": on_target, "attacking_third_fraction": third}
+        summaries.append(s)
+    got = aggregate(match_record(g, s) for g, s in zip(games, summaries))
+    assert (got["voting"]["shots"], got["voting"]["on_target"]) == (5, 3)
+    assert got["voting"]["attacking_third_fraction"] == pytest.approx(0.25)
+    assert (got["no-comm"]["shots"], got["no-comm"]["on_target"]) == (1, 0)
+    assert got["no-comm"]["attacking_third_fraction"] == pytest.approx(0.175)
