@@ -576,3 +576,33 @@ def test_two_heroes_going_round_the_ball_toward_each_other_keep_right_and_pass()
         else:  # the control: both head for the same side of the ball, straight at each other
             assert float(v_ours @ gap) > 0.0 and float(v_theirs @ -gap) > 0.0
             assert abs(float(v_ours @ n)) < 0.1 or float(v_ours @ n) * float(v_theirs @ n) > 0.0
+
+
+def test_the_role_plan_is_reused_while_the_shared_data_stay_the_same_and_equals_a_fresh_one():
+    """With voting the plan's inputs are the heard messages: between two messages nothing is computed again."""
+    ball = (2.0, 1.0)
+    me = agent(5)
+    # Everyone has spoken, this agent too (its own message is what the others use for it).
+    others = {u: (-6.0 + u, 4.0 * math.sin(u)) for u in (1, 2, 3, 4, 6, 7, 8, 9, 10, 11)}
+    reports = [heard(me, s, xy, ball, cycle=101) for s, xy in others.items()]
+    own = CODEC.decode(CODEC.encode(TeamMessage(sender=5, sees_ball=True, ball=ball, position=(1.0, 3.0),
+                                                position_confident=True, roles=(Role.UNKNOWN,) * 11)))
+    t = Tactician(me, FIELD)
+    t.remember_sent(own, 100)
+    first = t.step(percept(me, 102), pose(me, 1.0, 3.0, 0.0, 102), world(me, ball, cycle=102), reports)
+    # Next cycle: the own pose and ball moved a little, the messages did not.
+    again = t.step(percept(me, 103), pose(me, 1.01, 3.0, 0.0, 103), world(me, (2.01, 1.0), cycle=103), reports)
+    assert (t.plans_computed, t.plans_reused) == (1, 1)
+    assert again.plan is first.plan
+    # The same as a tactician that computes it afresh.
+    fresh = Tactician(me, FIELD)
+    fresh.remember_sent(own, 100)
+    fresh.step(percept(me, 102), pose(me, 1.0, 3.0, 0.0, 102), world(me, ball, cycle=102), reports)
+    fresh._plan_key = None
+    redo = fresh.step(percept(me, 103), pose(me, 1.01, 3.0, 0.0, 103), world(me, (2.01, 1.0), cycle=103), reports)
+    assert fresh.plans_computed == 2
+    assert redo.plan.assignment.slots == again.plan.assignment.slots and redo.action == again.action
+    # A new message (player 7 moved) is a new plan.
+    moved = [r if r.sender != 7 else heard(me, 7, (3.0, -2.0), ball, cycle=103) for r in reports]
+    t.step(percept(me, 104), pose(me, 1.02, 3.0, 0.0, 104), world(me, (2.02, 1.0), cycle=104), moved)
+    assert (t.plans_computed, t.plans_reused) == (2, 1)

@@ -231,8 +231,12 @@ class CoordinatorService(Service):
                 action = decide(percept.agent, field, percept, pose, world, self.params, beamed=settled)
             else:
                 reports = self._channel_for(percept).latest().values() if s.profile != "no-comm" else ()
-                decision = self._tactician_for(percept).step(percept, pose, world, reports, beamed=settled)
+                tactician = self._tactician_for(percept)
+                decision = tactician.step(percept, pose, world, reports, beamed=settled)
                 action = decision.action
+                # How often the role plan's inputs (the heard messages) were unchanged since the last cycle.
+                self.gauges["plans_reused_fraction"] = tactician.plans_reused / max(
+                    tactician.plans_reused + tactician.plans_computed, 1)
                 self._last_vote = decision.vote
                 self._last_proposal = decision.proposal
                 self.gauges["hero"] = float(decision.hero or 0)

@@ -419,6 +419,12 @@ class Tactician:
         self.election = HeroElection(field, self.params.vote)
         self._sent: list[TeamReport] = []
         self._last_agreed_ball: tuple[float, float] | None = None
+        #: the inputs of the last formation and role plan, and what they gave (see :meth:`_formation_and_plan`)
+        self._plan_key: tuple | None = None
+        self._plan_memo: RolePlan | None = None
+        #: role plans computed, and reused because their inputs had not changed
+        self.plans_computed = 0
+        self.plans_reused = 0
 
     # -- own messages ------------------------------------------------------------------------
     def remember_sent(self, message: TeamMessage, sent_cycle: int) -> None:
@@ -478,6 +484,32 @@ class Tactician:
             return (own_ball.x, own_ball.y)
         return None
 
+    def _formation_and_plan(
+        self,
+        kind: FormationKind,
+        ball_xy: tuple[float, float],
+        positions: dict[int, tuple[float, float]],
+        hero: int | None,
+        vectors: dict[int, list[int]],
+    ) -> RolePlan:
+        """The formation laid out for ``ball_xy`` and the role plan on it, reused while the inputs are the same.
+
+        Both are pure functions of these inputs, and with voting the inputs are
+        the heard messages (a new one every two cycles): the last plan is
+        returned as is when nothing changed, the same plan a new computation
+        would give (it is never mutated).
+        """
+        key = (kind, tuple(ball_xy), tuple(sorted((u, tuple(xy)) for u, xy in positions.items())), hero,
+               tuple(sorted((u, tuple(v)) for u, v in vectors.items())))
+        if key == self._plan_key and self._plan_memo is not None:
+            self.plans_reused += 1
+            return self._plan_memo
+        formation = make_formation(kind, ball_xy, self.field, self.players, self.params.formation)
+        plan = plan_roles(positions, formation, hero, vectors)
+        self._plan_key, self._plan_memo = key, plan
+        self.plans_computed += 1
+        return plan
+
     # -- one cycle ----------------------------------------------------------------------------------
     def step(
         self,
@@ -532,8 +564,6 @@ class Tactician:
         if agreed is not None:
             self._last_agreed_ball = agreed
         kind = self.formations.update(agreed)
-        formation = make_formation(kind, self._last_agreed_ball or (0.0, 0.0), self.field, self.players,
-                                   p.formation)
         # Shared positions: each player's own, from its latest message. A player not heard yet (the
         # first turn, or no-comm) is placed where this agent's tracker sees it: only those differ
         # between agents, and leaving them out would make everyone claim the first slots.
@@ -544,7 +574,7 @@ class Tactician:
             positions.setdefault(m.unum, (m.x, m.y))
         vectors = {u: v for u, v in ((u, _team_roles(r.roles, self.players)) for u, r in fresh.items())
                    if v is not None}
-        plan = plan_roles(positions, formation, hero, vectors)
+        plan = self._formation_and_plan(kind, self._last_agreed_ball or (0.0, 0.0), positions, hero, vectors)
         role = plan.assignment.roles[me_unum - 1]
         target = plan.assignment.target_of(me_unum)
 
