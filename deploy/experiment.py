@@ -381,15 +381,37 @@ def merge_results(results: Sequence[dict[str, Any]], allow_mixed_code: bool = Fa
 
 
 def print_table(result: dict[str, Any]) -> None:
+    """The experiment as Markdown tables: per profile, per pairing, then every game."""
     cols = ("single_hero_fraction", "single_hero_fraction_strict", "single_hero_fraction_nearest_chase",
-            "mean_players_near_ball", "role_conflicts", "agreement_s", "goals_for", "goals_against", "games")
-    print(f"{'profile':<9} " + " ".join(f"{c:>34}" for c in cols))
+            "mean_players_near_ball", "role_conflicts", "agreement_s", "goals_for", "goals_against", "games",
+            "shots", "on_target", "attacking_third_fraction")
+    print("| profile | " + " | ".join(cols) + " |")
+    print("|---" * (len(cols) + 1) + "|")
     for profile, fig in result["profiles"].items():
-        print(f"{profile:<9} " + " ".join(f"{str(fig[c]):>34}" for c in cols))
-    for name, row in result.get("pairings", {}).items():
-        print(f"{name}: {row['games']} games, {row['wins']} won {row['draws']} drawn {row['losses']} lost, "
-              f"goal difference {row['goal_difference']:+d}, single Hero better in {row['single_hero_better']} "
-              f"(mean difference {row['single_hero_difference']} ± {row['single_hero_difference_se']})")
+        print(f"| {profile} | " + " | ".join(str(fig.get(c)) for c in cols) + " |")
+    pairings = result.get("pairings") or {}
+    if pairings:
+        print()
+        print("| pairing | games | won | drawn | lost | goal difference | single Hero better | mean difference ± se |")
+        print("|---|---|---|---|---|---|---|---|")
+        for name, row in pairings.items():
+            print(f"| {name} | {row['games']} | {row['wins']} | {row['draws']} | {row['losses']} | "
+                  f"{row['goal_difference']:+d} | {row['single_hero_better']} | "
+                  f"{row['single_hero_difference']} ± {row['single_hero_difference_se']} |")
+    print()
+    print("| seed | left | right | score | single Hero left | single Hero right | shots left | shots right |")
+    print("|---|---|---|---|---|---|---|---|")
+    for m in result["matches"]:
+        left, right = m["left"], m["right"]
+        print(f"| {m['seed']} | {m['left_profile']} | {m['right_profile']} | {m['score'][0]}:{m['score'][1]} | "
+              f"{left.get('single_hero_fraction')} | {right.get('single_hero_fraction')} | "
+              f"{left.get('shots')} | {right.get('shots')} |")
+    code = result.get("code") or {}
+    if code:
+        print()
+        print(f"code: {code.get('commit') or code.get('commits') or 'unknown'}"
+              + (" (dirty)" if code.get("dirty") else "")
+              + ("" if result.get("complete", True) else "; incomplete: the experiment was interrupted"))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

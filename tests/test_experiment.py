@@ -470,3 +470,14 @@ def test_shots_are_summed_and_the_attacking_third_averaged_per_profile():
     assert got["voting"]["attacking_third_fraction"] == pytest.approx(0.25)
     assert (got["no-comm"]["shots"], got["no-comm"]["on_target"]) == (1, 0)
     assert got["no-comm"]["attacking_third_fraction"] == pytest.approx(0.175)
+
+
+def test_the_table_lists_profiles_pairings_and_every_game(tmp_path, capsys):
+    from deploy.experiment import main
+    part = tmp_path / "part.json"
+    part.write_text(json.dumps({"matches": _matches([(1, 0), (0, 2)]), "code": {"commit": "e" * 40, "dirty": False}}))
+    assert main(["hero", "--merge", str(part)]) == 0
+    out = capsys.readouterr().out
+    assert "| voting vs no-comm | 2 | 2 | 0 | 0 | +3 |" in out  # seed 1's 0:2 is voting's (it plays right)
+    assert "| 0 | voting | no-comm | 1:0 |" in out and "| 1 | no-comm | voting | 0:2 |" in out
+    assert f"code: {'e' * 40}" in out
