@@ -2,6 +2,7 @@
 
     apollo3d bench hero [--players 3] [--seconds 20] [--seed 0] [--profile voting]
                         [--opponent-profile no-comm] [--trace FILE.jsonl]
+                        [--tactic KEY=VALUE ...] [--opponent-tactic KEY=VALUE ...]
     apollo3d bench hero --rescore FILE.jsonl
 
 ``--rescore`` plays no game: it scores a trace written by ``--trace`` again
@@ -84,6 +85,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 import deploy.game as game
+from deploy.cli import tactic_overrides
 from deploy.evaluation import GameEvaluator, HeroRule, first_to_meet, meeting_times
 from shared import ball_roll, keys
 from shared.schemas import AgentTruth, GroundTruth, SchemaError, TeamAgreement, decode
@@ -338,6 +340,10 @@ def run(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--profile", default="voting", choices=["voting", "nearest", "no-comm", "skeleton"])
     p.add_argument("--opponent-profile", default="no-comm", choices=["voting", "nearest", "no-comm", "skeleton"])
+    p.add_argument("--tactic", action="append", default=[], metavar="KEY=VALUE",
+                   help="a tactic parameter of the left team (TacticsParams), e.g. formation.forward_lead_m=3.5")
+    p.add_argument("--opponent-tactic", action="append", default=[], metavar="KEY=VALUE",
+                   help="the same for the right team")
     p.add_argument("--trace", default="", help="write the per-cycle records here (JSON lines)")
     p.add_argument("--json", action="store_true", help="accepted for symmetry with the other benches")
     p.add_argument("--rescore", default="", metavar="TRACE",
@@ -378,8 +384,9 @@ def run(argv: Sequence[str] | None = None) -> None:
     n = args.players
     plan = game.GamePlan(
         seconds=args.seconds, fast=True, seed=args.seed,
-        teams=[game.TeamPlan("Apollo3D", "left", n, args.profile),
-               game.TeamPlan("Opponent", "right", n, args.opponent_profile)],
+        teams=[game.TeamPlan("Apollo3D", "left", n, args.profile, tactic_overrides(args.tactic)),
+               game.TeamPlan("Opponent", "right", n, args.opponent_profile,
+                             tactic_overrides(args.opponent_tactic, "--opponent-tactic"))],
         run_dir=tempfile.mkdtemp(prefix="bench-hero-"),
     )
     game.GameMonitor = TracingMonitor  # the bench's own process only: run_game builds its monitor from it
@@ -396,7 +403,7 @@ def run(argv: Sequence[str] | None = None) -> None:
     for side in ("left", "right"):
         team = summary["teams"][side]
         out["sides"][side] = {"profile": team["profile"], "goals": team["goals"], "hero": team["hero"],
-                              "play": team.get("play"),
+                              "play": team.get("play"), "tactics": team.get("tactics"),
                               **analyse(evaluator.records, side)}
     print(json.dumps(out))
 

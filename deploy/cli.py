@@ -142,14 +142,35 @@ def _plan_from_args(args: argparse.Namespace, teams) -> "Any":
     return GamePlan(**plan_values)
 
 
+def tactic_overrides(overrides: list[str], what: str = "--tactic") -> dict[str, Any]:
+    """``["formation.forward_lead_m=3.5", ...]`` -> a team's coordinator settings ``{"tactics": {...}}``.
+
+    Checked here against :class:`~services.coordinator.tactics.TacticsParams`
+    (ConfigError naming the key), so that a typo stops the deploy before any
+    agent starts instead of every coordinator failing to.
+    """
+    from services.coordinator.tactics import TacticsParams
+
+    if not overrides:
+        return {}
+    values = apply_overrides({}, [f"tactics.{o}" for o in overrides])
+    try:
+        load(TacticsParams, values["tactics"], prefix="tactics.")
+    except ConfigError as exc:
+        raise ConfigError(f"{what}: {exc}") from None
+    return values
+
+
 def cmd_game(args: argparse.Namespace) -> int:
     from deploy.game import print_summary, run_game
     from shared.service import setup_logging
 
     setup_logging("warning")
     teams = [
-        {"name": args.team, "side": "left", "players": args.players, "profile": args.profile},
-        {"name": args.opponent, "side": "right", "players": args.players, "profile": args.opponent_profile},
+        {"name": args.team, "side": "left", "players": args.players, "profile": args.profile,
+         "coordinator": tactic_overrides(args.tactic)},
+        {"name": args.opponent, "side": "right", "players": args.players, "profile": args.opponent_profile,
+         "coordinator": tactic_overrides(args.opponent_tactic, "--opponent-tactic")},
     ]
     plan = _plan_from_args(args, teams)
     summary = asyncio.run(run_game(plan))
@@ -162,7 +183,8 @@ def cmd_team(args: argparse.Namespace) -> int:
     from shared.service import setup_logging
 
     setup_logging("warning")
-    plan = _plan_from_args(args, [{"name": args.team, "side": "left", "players": args.players, "profile": args.profile}])
+    plan = _plan_from_args(args, [{"name": args.team, "side": "left", "players": args.players, "profile": args.profile,
+                                   "coordinator": tactic_overrides(args.tactic)}])
     summary = asyncio.run(run_game(plan))
     print_summary(summary, args.json)
     return 130 if summary.get("interrupted") else 0
@@ -222,6 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--config", help="TOML file with [game], [simulator], [services.<name>] tables")
         p.add_argument("--profile", default="voting", choices=["voting", "nearest", "no-comm", "skeleton"],
                        help="our coordinator's profile (default voting: the paper's Hero vote)")
+        p.add_argument("--tactic", action="append", default=[], metavar="KEY=VALUE",
+                       help="one of our coordinators' tactic parameters (TacticsParams), e.g. "
+                            "formation.forward_lead_m=3.5 or hero.pass_max_m=0 (repeatable)")
         p.add_argument("--no-access-control", action="store_true",
                        help="no Zenoh authentication nor access-control rules (they are on by default)")
         p.add_argument("--host", help="run only this [[hosts]] entry's share of the game (the TOML's hosts)")
@@ -233,6 +258,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(the league's MuJoCo server, pip install rcsssmj)")
     p.add_argument("--opponent", default="Opponent", help="the other team's name (same code)")
     p.add_argument("--opponent-profile", default="voting", choices=["voting", "nearest", "no-comm", "skeleton"])
+    p.add_argument("--opponent-tactic", action="append", default=[], metavar="KEY=VALUE",
+                   help="the same for the other team's coordinators (repeatable)")
     p.set_defaults(func=cmd_game)
 
     p = sub.add_parser("team", help="one team against a server someone else started")

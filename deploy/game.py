@@ -70,6 +70,9 @@ class TeamPlan:
     players: int = 11
     #: the coordinator's profile: voting, nearest, no-comm or skeleton
     profile: str = "voting"
+    #: this team's coordinator settings over the game's ``[services.coordinator]``, e.g.
+    #: ``{"tactics": {"formation": {"forward_lead_m": 3.5}}}`` (``apollo3d game --tactic``)
+    coordinator: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -176,9 +179,21 @@ def _cli(*args: str) -> list[str]:
 
 
 def _sets(values: dict[str, Any]) -> list[str]:
+    """``--set key=value`` arguments; a table becomes one ``--set`` per leaf (``a.b.c=value``)."""
     out = []
     for k, v in values.items():
-        out += ["--set", f"{k}={json.dumps(v) if not isinstance(v, str) else json.dumps(v)}"]
+        if isinstance(v, dict):
+            out += _sets({f"{k}.{sub}": leaf for sub, leaf in v.items()})
+        else:
+            out += ["--set", f"{k}={json.dumps(v)}"]
+    return out
+
+
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``over`` laid on it, tables merged key by key (neither is modified)."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 
@@ -352,12 +367,12 @@ def process_specs(
                 },
                 "localizer": {"seed": plan.seed, **where, **plan.service_settings.get("localizer", {})},
                 "tracker": {**where, **plan.service_settings.get("tracker", {})},
-                "coordinator": {
+                "coordinator": _merged({
                     "profile": team.profile,
                     "players": team.players,
                     **where,
                     **plan.service_settings.get("coordinator", {}),
-                },
+                }, team.coordinator),
             }
             ident = ["--team", team.name, "--unum", str(unum)]
             # rcssserver3d in sync mode hangs when agents join concurrently: one at a time
@@ -366,7 +381,7 @@ def process_specs(
             if plan.layout == "process-per-agent":
                 argv = _cli("service", "agent", *join(team.name, unum, "agent"), *ident)
                 for svc, values in per_service.items():
-                    argv += [a.replace("--set", "--set") for a in _sets({f"{svc}.{k}": v for k, v in values.items()})]
+                    argv += _sets({f"{svc}.{k}": v for k, v in values.items()})
                 specs.append(
                     ProcessSpec(
                         f"{team.name}-{unum}",
@@ -559,6 +574,8 @@ def build_summary(
         summary["teams"][side] = {
             "name": team.name,
             "profile": team.profile,
+            # the tactic parameters this team played with beside the defaults (--tactic)
+            "tactics": team.coordinator.get("tactics", {}),
             "players_connected": connected,
             "goals": goals,
             "services": {

@@ -135,7 +135,7 @@ def load(cls: type[T], values: Mapping[str, Any] | None, prefix: str = "") -> T:
     except ConfigError:
         raise
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{prefix or cls.__name__}: {exc}") from None
+        raise ConfigError(f"{prefix.rstrip('.') or cls.__name__}: {exc}") from None
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:

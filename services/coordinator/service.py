@@ -36,7 +36,7 @@ from shared.team_message import Role, team_signature
 from shared.turn_taking import TurnSchedule
 
 from services.coordinator.skeleton_behaviour import BEAM_MODES, BehaviourParams, decide, is_fallen
-from services.coordinator.tactics import Profile, Tactician
+from services.coordinator.tactics import Profile, TacticsParams, Tactician
 from services.coordinator.team_channel import TeamChannelAgent
 
 #: "skeleton": the walking skeleton's behaviour; the others are the tactic layer's profiles
@@ -66,6 +66,9 @@ class CoordinatorSettings:
     profile: str = "voting"
     #: team size the formations are made for (0: the field's)
     players: int = 0
+    #: the tactic core's parameters (:class:`~services.coordinator.tactics.TacticsParams`): behaviour,
+    #: vote, formation and Hero, each settable, e.g. ``--set tactics.formation.forward_lead_m=3.5``
+    tactics: TacticsParams = dataclasses.field(default_factory=TacticsParams)
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
@@ -80,7 +83,7 @@ class CoordinatorService(Service):
         self.settings = settings
         self.platform = platform_by_name(settings.platform)
         self.field = self.platform.field_model(settings.field)
-        self.params = BehaviourParams()
+        self.params: BehaviourParams = settings.tactics.behaviour
         self._poses: ByCycle[Pose] = ByCycle()
         self._worlds: ByCycle[WorldModel] = ByCycle()
         self._last_beam_cycle: int | None = None
@@ -162,7 +165,8 @@ class CoordinatorService(Service):
         if self._tactician is None or self._tactician.agent != percept.agent:
             players = self.settings.players or None
             self._tactician = Tactician(
-                percept.agent, self.field.in_team_frame(percept.agent.side), players, Profile(self.settings.profile)
+                percept.agent, self.field.in_team_frame(percept.agent.side), players, Profile(self.settings.profile),
+                self.settings.tactics,
             )
         return self._tactician
 
