@@ -47,7 +47,14 @@ so 20 long games can be played in parts (``--games 10 --seed 0``, then
 and sides it has in one run). The same seed and pairing twice, parts of
 different lengths of game, or parts played by different commits
 (unless ``--allow-mixed-code``) are refused; a part without ``code`` (older
-files) is counted in ``code.unknown_parts``.
+files) is counted in ``code.unknown_parts``. Parts played with different
+``--tactic`` are refused too.
+
+``--tactic PROFILE:KEY=VALUE`` sets one tactic parameter
+(:class:`~services.coordinator.tactics.TacticsParams`) for every team that
+plays the profile, on either side; ``tactics`` in the result records them,
+per profile. Compare a variant with the defaults by playing it against
+the same opponent as an earlier experiment.
 """
 
 from __future__ import annotations
@@ -75,6 +82,7 @@ __all__ = [
     "match_record",
     "aggregate",
     "compare_pairings",
+    "parse_profile_tactics",
     "code_version",
     "run_hero_experiment",
     "merge_results",
@@ -254,9 +262,29 @@ def code_version(root: str | os.PathLike[str] | None = None) -> dict[str, Any]:
     return {"commit": commit or None, "dirty": bool(status.strip())}
 
 
-def _result(matches: list[dict[str, Any]], code: dict[str, Any], complete: bool) -> dict[str, Any]:
+def _result(matches: list[dict[str, Any]], code: dict[str, Any], complete: bool,
+            tactics: dict[str, Any] | None = None) -> dict[str, Any]:
     return {"profiles": aggregate(matches), "matches": matches, "pairings": compare_pairings(matches),
-            "code": code, "complete": complete}
+            "code": code, "complete": complete, "tactics": tactics or {}}
+
+
+def parse_profile_tactics(items: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """``["voting:formation.forward_lead_m=3.5", ...]`` -> per profile its coordinator settings (``--tactic``).
+
+    Every team that plays the profile gets them, on either side. ConfigError
+    for an unknown profile or parameter (:func:`deploy.cli.tactic_overrides`).
+    """
+    from deploy.cli import tactic_overrides
+
+    grouped: dict[str, list[str]] = {}
+    for item in items:
+        profile, sep, override = item.partition(":")
+        if not sep or profile not in PROFILES:
+            raise ConfigError(f"--tactic {item!r} must be <profile>:<key>=<value> with a profile in "
+                              f"{', '.join(PROFILES)}")
+        grouped.setdefault(profile, []).append(override)
+    return {profile: tactic_overrides(overrides, f"--tactic {profile}")
+            for profile, overrides in grouped.items()}
 
 
 def _write_atomically(path: Path, text: str) -> None:
@@ -266,7 +294,7 @@ def _write_atomically(path: Path, text: str) -> None:
 
 
 def _resumable(path: Path, code: dict[str, Any], seconds: float, players: int,
-               scheduled: set[tuple[int, str, str]]) -> list[dict[str, Any]]:
+               scheduled: set[tuple[int, str, str]], tactics: dict[str, Any]) -> list[dict[str, Any]]:
     """The matches of an earlier, interrupted run of this experiment (``--resume``); ConfigError if it differs."""
     try:
         earlier = json.loads(path.read_text())
@@ -279,6 +307,8 @@ def _resumable(path: Path, code: dict[str, Any], seconds: float, players: int,
         raise ConfigError(f"--resume: {path} is not an experiment.json ({exc})") from None
     if earlier.get("code") != code:
         raise ConfigError(f"--resume: {path} was played by {earlier.get('code')}, this checkout is {code}")
+    if earlier.get("tactics", {}) != tactics:
+        raise ConfigError(f"--resume: {path} was played with --tactic {earlier.get('tactics')}, not {tactics}")
     for m in matches:
         if m.get("sim_seconds") is not None and round(float(m["sim_seconds"])) != round(seconds):
             raise ConfigError(f"--resume: {path} holds {m['sim_seconds']} s games, not {seconds} s")
@@ -300,12 +330,14 @@ async def run_hero_experiment(
     pairings: Sequence[tuple[str, str]] = DEFAULT_PAIRINGS,
     out_dir: str = "",
     resume: bool = False,
+    tactics: dict[str, dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Play the experiment's games one after the other; returns ``{"profiles", "matches", "pairings", ...}``.
 
     The same JSON is written to ``<experiment dir>/experiment.json`` after
     every game. ``resume``: keep the matches of that file and play only the
-    others (module docstring, "Reproducibility").
+    others (module docstring, "Reproducibility"). ``tactics``: per profile
+    the coordinator settings its teams play with (:func:`parse_profile_tactics`).
     """
     from deploy.game import GamePlan, TeamPlan, run_game
 
@@ -315,7 +347,8 @@ async def run_hero_experiment(
     code = code_version()
     plan_games = schedule(games, base_seed, pairings)
     scheduled = {(g.seed, g.left, g.right) for g in plan_games}
-    matches = _resumable(path, code, seconds, players, scheduled) if resume else []
+    tactics = tactics or {}
+    matches = _resumable(path, code, seconds, players, scheduled, tactics) if resume else []
     done = {(m["seed"], m["left_profile"], m["right_profile"]) for m in matches}
     for n, g in enumerate(plan_games, 1):
         if (g.seed, g.left, g.right) in done:
@@ -325,7 +358,8 @@ async def run_hero_experiment(
         print(f"[{n}/{len(plan_games)}] seed {g.seed}: {g.left} vs {g.right}", file=sys.stderr, flush=True)
         plan = GamePlan(
             seconds=seconds, fast=fast, seed=g.seed, layout=layout,
-            teams=[TeamPlan("Apollo3D", "left", players, g.left), TeamPlan("Opponent", "right", players, g.right)],
+            teams=[TeamPlan("Apollo3D", "left", players, g.left, tactics.get(g.left, {})),
+                   TeamPlan("Opponent", "right", players, g.right, tactics.get(g.right, {}))],
             run_dir=str(root / f"g{g.index}-{g.left}-vs-{g.right}"),
         )
         summary = await run_game(plan)
@@ -335,12 +369,12 @@ async def run_hero_experiment(
         record["players"] = players
         matches.append(record)
         # Rewritten after every game: an interrupted experiment keeps what it played (--resume).
-        _write_atomically(path, json.dumps(_result(matches, code, complete=False), indent=2))
+        _write_atomically(path, json.dumps(_result(matches, code, complete=False, tactics=tactics), indent=2))
         print(f"    score {record['score'][0]}:{record['score'][1]}  single hero "
               f"{record['left']['single_hero_fraction']} / {record['right']['single_hero_fraction']}",
               file=sys.stderr, flush=True)
     matches.sort(key=lambda m: (m["seed"], m["left_profile"], m["right_profile"]))
-    result = _result(matches, code, complete=True)
+    result = _result(matches, code, complete=True, tactics=tactics)
     _write_atomically(path, json.dumps(result, indent=2))
     print(f"experiment: {path}", file=sys.stderr, flush=True)
     return result
@@ -354,6 +388,9 @@ def merge_results(results: Sequence[dict[str, Any]], allow_mixed_code: bool = Fa
     commits: set[str] = set()
     unknown = 0
     dirty = False
+    tactics = [json.dumps(r.get("tactics", {}), sort_keys=True) for r in results]
+    if len(set(tactics)) > 1:
+        raise ConfigError(f"the experiments were played with different --tactic ({', '.join(sorted(set(tactics)))})")
     for result in results:
         code = result.get("code") or {}
         if code.get("commit"):
@@ -377,7 +414,8 @@ def merge_results(results: Sequence[dict[str, Any]], allow_mixed_code: bool = Fa
     matches.sort(key=lambda m: (m["seed"], m["left_profile"], m["right_profile"]))
     code_out = {"commit": next(iter(commits)) if len(commits) == 1 else None, "commits": sorted(commits),
                 "dirty": dirty, "parts": len(results), "unknown_parts": unknown}
-    return _result(matches, code_out, complete=all(r.get("complete", True) for r in results))
+    return _result(matches, code_out, complete=all(r.get("complete", True) for r in results),
+                   tactics=results[0].get("tactics", {}) if results else {})
 
 
 def print_table(result: dict[str, Any]) -> None:
@@ -431,6 +469,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         "voting:voting,nearest:nearest,no-comm:no-comm)")
     p.add_argument("--run-dir", default="", help="the experiment directory (default runs/experiment-hero-<time>)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on the last line of stdout")
+    p.add_argument("--tactic", action="append", default=[], metavar="PROFILE:KEY=VALUE",
+                   help="a tactic parameter for every team of one profile, e.g. "
+                        "voting:formation.forward_lead_m=3.5 (repeatable)")
     p.add_argument("--resume", action="store_true",
                    help="keep the games the run dir's experiment.json already holds and play only the others")
     p.add_argument("--merge", nargs="+", default=None, metavar="EXPERIMENT_JSON",
@@ -462,9 +503,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     pairings = parse_pairings(args.pairings) if args.pairings else DEFAULT_PAIRINGS
     if args.resume and not args.run_dir:
         raise ConfigError("--resume needs the --run-dir of the experiment to resume")
+    tactics = parse_profile_tactics(args.tactic)
     result = asyncio.run(run_hero_experiment(
         args.games, args.seconds, args.fast, args.players, args.layout, args.seed, pairings, args.run_dir,
-        resume=args.resume,
+        resume=args.resume, tactics=tactics,
     ))
     if args.json:
         print(json.dumps(result))

@@ -284,7 +284,7 @@ def test_one_tiny_experiment_runs_end_to_end(tmp_path):
     )
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout.strip().splitlines()[-1])
-    assert set(result) == {"profiles", "matches", "pairings", "code", "complete"}  # the issue's two, and beside them
+    assert set(result) == {"profiles", "matches", "pairings", "code", "complete", "tactics"}  # the issue's two, and more
     assert result["complete"] is True and result["pairings"]["voting vs no-comm"]["games"] == 1
     assert set(result["profiles"]) == {"voting", "no-comm"}
     for figures in result["profiles"].values():
@@ -481,3 +481,38 @@ def test_the_table_lists_profiles_pairings_and_every_game(tmp_path, capsys):
     assert "| voting vs no-comm | 2 | 2 | 0 | 0 | +3 |" in out  # seed 1's 0:2 is voting's (it plays right)
     assert "| 0 | voting | no-comm | 1:0 |" in out and "| 1 | no-comm | voting | 0:2 |" in out
     assert f"code: {'e' * 40}" in out
+
+
+def test_a_profile_s_tactic_goes_to_every_team_that_plays_it_and_parts_must_agree_on_it(tmp_path, monkeypatch):
+    import asyncio
+    import deploy.experiment as experiment
+    import deploy.game as game
+    from deploy.experiment import merge_results, parse_profile_tactics
+    tactics = parse_profile_tactics(["voting:formation.forward_lead_m=3.5", "voting:hero.pass_max_m=4"])
+    assert tactics == {"voting": {"tactics": {"formation": {"forward_lead_m": 3.5}, "hero": {"pass_max_m": 4}}}}
+    for bad, why in (("formation.forward_lead_m=3.5", "<profile>:"), ("skeleton:hero.pass_max_m=1", "<profile>:"),
+                     ("voting:hero.pass_max=1", "unknown setting")):
+        with pytest.raises(ConfigError, match=why):
+            parse_profile_tactics([bad])
+    teams_seen = []
+
+    async def fake_run_game(plan):
+        teams_seen.append({t.profile: t.coordinator for t in plan.teams})
+        left, right = (t.profile for t in plan.teams)
+        return dict(fake_summary(left, right, (0, 0), hero(0.9, 0.5, 0, None), hero(0.8, 0.5, 0, None)),
+                    sim_seconds=plan.seconds)
+
+    monkeypatch.setattr(game, "run_game", fake_run_game)
+    monkeypatch.setattr(experiment, "code_version", lambda root=None: {"commit": "c" * 40, "dirty": False})
+    result = asyncio.run(experiment.run_hero_experiment(2, 60.0, True, 11, pairings=[("voting", "no-comm")],
+                                                        out_dir=str(tmp_path), tactics=tactics))
+    # on both sides (seed 1 swaps them), and only for voting
+    assert teams_seen == [{"voting": tactics["voting"], "no-comm": {}}] * 2
+    assert result["tactics"] == tactics
+    with pytest.raises(ConfigError, match="--tactic"):
+        asyncio.run(experiment.run_hero_experiment(2, 60.0, True, 11, pairings=[("voting", "no-comm")],
+                                                   out_dir=str(tmp_path), resume=True))
+    plain = {"matches": _matches([(0, 0)], pairing=("voting", "nearest"))}
+    with pytest.raises(ConfigError, match="different --tactic"):
+        merge_results([result, plain])
+    assert merge_results([plain])["tactics"] == {}
