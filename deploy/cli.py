@@ -26,6 +26,7 @@ BENCHES = {
     "localization": "bench.localization",
     "tracking": "bench.tracking",
     "hero": "bench.hero",
+    "shootout": "bench.shootout",
 }
 
 
