@@ -1,6 +1,6 @@
 """Does the Hero score? Seeded attacks on a goal, in process: the world, the Hero, a goalie and defenders.
 
-    apollo3d bench shootout [--trials 100] [--seed 0] [--defenders 1] [--seconds 12]
+    apollo3d bench shootout [--trials 100] [--seed 0] [--defenders 1] [--seconds 12] [--possession]
                             [--tactic KEY=VALUE ...] [--opponent-tactic KEY=VALUE ...]
 
 Every 60 s game of issue 6 ended 0:0 or 1:0, and a traced one showed why
@@ -18,7 +18,9 @@ each team's frame; perception and the vote are other benches' business):
 
 * the attacker (left 9) plays ``HERO``, starting 1.5-3.5 m from the ball on
   its own side, within 60 degrees of the line from the goal through the
-  ball, facing the ball;
+  ball, facing the ball (a loose ball: whoever is nearer tends to win it);
+  with ``--possession`` 0.25-0.5 m behind the ball within 20 degrees of
+  that line, facing the goal (it has the ball: what does it make of it?);
 * the ball lies still at x in [7, 12] m, |y| <= 4 m (global frame, the left
   team attacks +x, the goal line at x = 15);
 * the goalie (right 1) plays ``GOALIE``: its formation slot and the
@@ -134,7 +136,8 @@ def _apply(world: World, a: AgentState, action) -> None:
         world.command_walk(a.side, a.unum, *action.walk)
 
 
-def run_trial(seed: int, defenders: int, seconds: float, attack: TacticsParams, defence: TacticsParams) -> Trial:
+def run_trial(seed: int, defenders: int, seconds: float, attack: TacticsParams, defence: TacticsParams,
+              possession: bool = False) -> Trial:
     """One attack (module docstring); ``attack``/``defence``: the two teams' tactic parameters."""
     rng = np.random.default_rng(seed)
     field = SIMSPARK_FIELD
@@ -143,11 +146,12 @@ def run_trial(seed: int, defenders: int, seconds: float, attack: TacticsParams, 
     world.set_ball(bx, by)
     goal_dir = math.atan2(-by, field.half_length - bx)  # from the ball to the goal's centre
     # The attacker on its own side of the ball, facing it.
-    back = goal_dir + math.pi + rng.uniform(-math.pi / 3, math.pi / 3)
-    r = rng.uniform(1.5, 3.5)
+    spread, (near, far) = (math.radians(20), (0.25, 0.5)) if possession else (math.pi / 3, (1.5, 3.5))
+    back = goal_dir + math.pi + rng.uniform(-spread, spread)
+    r = rng.uniform(near, far)
     world.add_agent("left", ATTACKER[1])
     ax, ay = bx + r * math.cos(back), by + r * math.sin(back)
-    world.move_agent("left", ATTACKER[1], ax, ay, math.atan2(by - ay, bx - ax))
+    world.move_agent("left", ATTACKER[1], ax, ay, goal_dir if possession else math.atan2(by - ay, bx - ax))
     world.add_agent("right", GOALIE[1])
     world.move_agent("right", GOALIE[1], field.half_length - 0.5, 0.0, math.pi)
     for k in range(defenders):
@@ -191,18 +195,20 @@ def run_trial(seed: int, defenders: int, seconds: float, attack: TacticsParams, 
 
 
 def run_shootout(trials: int, seed: int = 0, defenders: int = 1, seconds: float = 12.0,
-                 attack: TacticsParams | None = None, defence: TacticsParams | None = None) -> dict[str, Any]:
+                 attack: TacticsParams | None = None, defence: TacticsParams | None = None,
+                 possession: bool = False) -> dict[str, Any]:
     """``trials`` attacks on seeds ``seed .. seed + trials - 1``; the figures of the module docstring."""
     if trials < 1 or defenders < 0 or not seconds > 0.0:
         raise ValueError("trials must be >= 1, defenders >= 0 and seconds > 0")
     attack, defence = attack or TacticsParams(), defence or TacticsParams()
-    results = [run_trial(seed + i, defenders, seconds, attack, defence) for i in range(trials)]
+    results = [run_trial(seed + i, defenders, seconds, attack, defence, possession) for i in range(trials)]
     goals = [t for t in results if t.outcome == "goal"]
     return {
         "trials": trials,
         "seed": seed,
         "defenders": defenders,
         "seconds": seconds,
+        "possession": possession,
         "goals": len(goals),
         "goal_rate": round(len(goals) / trials, 4),
         "outcomes": dict(Counter(t.outcome for t in results).most_common()),
@@ -225,6 +231,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--defenders", type=int, default=1)
     p.add_argument("--seconds", type=float, default=12.0, help="a trial's time limit (simulated s)")
+    p.add_argument("--possession", action="store_true", help="the attacker starts on the ball, facing the goal")
     p.add_argument("--tactic", action="append", default=[], metavar="KEY=VALUE",
                    help="an attacking tactic parameter (TacticsParams), e.g. hero.shoot_range_m=3.5")
     p.add_argument("--opponent-tactic", action="append", default=[], metavar="KEY=VALUE",
@@ -232,7 +239,8 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--json", action="store_true", help="(the output is always JSON)")
     args = p.parse_args(list(argv) if argv is not None else None)
     out = run_shootout(args.trials, args.seed, args.defenders, args.seconds,
-                       _params(args.tactic, "--tactic"), _params(args.opponent_tactic, "--opponent-tactic"))
+                       _params(args.tactic, "--tactic"), _params(args.opponent_tactic, "--opponent-tactic"),
+                       args.possession)
     out["tactic"], out["opponent_tactic"] = list(args.tactic), list(args.opponent_tactic)
     print(json.dumps(out))
     return out

@@ -22,6 +22,25 @@ def test_an_unopposed_attack_scores_and_a_kick_too_weak_to_reach_the_goal_does_n
     assert control["shots"] < free["shots"] and control["goals"] < free["goals"]
 
 
+def test_with_possession_the_attacker_starts_on_the_ball_and_gets_its_kick_in_first():
+    from bench.shootout import ATTACKER
+    import bench.shootout as so
+    firsts = []
+    original = so.World.step
+
+    def spy(world, dt=0.02):
+        events = original(world, dt)
+        firsts.extend((e.side, e.unum) for e in events if e.kind == "kick")
+        return events
+
+    so.World.step = spy
+    try:
+        t = run_trial(1, 1, 3.0, TacticsParams(), TacticsParams(), possession=True)
+    finally:
+        so.World.step = original
+    assert firsts and firsts[0] == ATTACKER and t.kicks >= 1
+
+
 def test_a_trial_replays_exactly_for_its_seed():
     a = run_trial(3, 1, 8.0, TacticsParams(), TacticsParams())
     assert run_trial(3, 1, 8.0, TacticsParams(), TacticsParams()) == a
