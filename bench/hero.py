@@ -86,7 +86,7 @@ import numpy as np
 
 import deploy.game as game
 from deploy.cli import tactic_overrides
-from deploy.evaluation import GameEvaluator, HeroRule, first_to_meet, meeting_times
+from deploy.evaluation import KICK_RISE_MPS, GameEvaluator, HeroRule, first_to_meet, kicker_side, meeting_times
 from shared import ball_roll, keys
 from shared.schemas import AgentTruth, GroundTruth, SchemaError, TeamAgreement, decode
 from services.coordinator.hero_vote import GOALIE_UNUM
@@ -94,8 +94,6 @@ from services.coordinator.hero_vote import GOALIE_UNUM
 CYCLE_S = 0.02
 #: a standing player of each side this near the ball (m): the ball is contested
 CONTEST_M = 0.5
-#: a rise of the ball's speed above this from one cycle to the next (m/s) is a kick
-KICK_RISE_MPS = 1.0
 #: a ball faster than this (m/s) is rolling, for first_to_ball's rolling_fraction
 ROLLING_MPS = 0.2
 #: kicks.<side>: the next touch (a standing player this near the ball, m) in this window after a kick (s)
@@ -268,7 +266,7 @@ def play_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
         if consecutive and speed - prev_speed > KICK_RISE_MPS:
             kicks += 1
             before = by_side["left"][prev_cycle], by_side["right"][prev_cycle]
-            kick_events.append((c, "left" if nearest(before[0]) <= nearest(before[1]) else "right", speed))
+            kick_events.append((c, kicker_side(nearest(before[0]), nearest(before[1]), left["ball_v"][0]), speed))
         prev_cycle, prev_speed = c, speed
     minutes = len(cycles) * CYCLE_S / 60.0
     return {

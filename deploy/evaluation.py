@@ -22,7 +22,7 @@ Figures (metres, degrees, m/s):
 * per side, :meth:`GameEvaluator.play_summary` (:class:`PlayTally`):
   ``kicks`` (a rise of the ball's speed by more than ``KICK_RISE_MPS`` from
   one PlayOn cycle to the next, credited to the side of the standing player
-  nearest the ball the cycle before), ``shots`` (kicks whose free roll
+  nearest the ball the cycle before, :func:`kicker_side`), ``shots`` (kicks whose free roll
   reaches the opponent goal line, :func:`free_roll_shot`), ``on_target``
   (inside the goal mouth), ``attacking_third_fraction`` (PlayOn cycles with
   the ball beyond L/6 past the centre line toward the side's opponent goal)
@@ -295,6 +295,22 @@ def players_near_ball(truth: GroundTruth, side: str, radius_m: float = HeroRule.
 
 #: a rise of the ball's speed above this from one cycle to the next (m/s) is a kick
 KICK_RISE_MPS = 1.0
+#: a kick's nearest players of both sides this close in distance to the ball (m) are a tie (:func:`kicker_side`)
+KICK_TIE_M = 0.1
+
+
+def kicker_side(left_distance_m: float, right_distance_m: float, ball_vx_mps: float) -> str:
+    """The side that kicked: the one whose standing player was nearer the ball the cycle before.
+
+    Global frame (left attacks +x). Two players at the ball within
+    ``KICK_TIE_M`` of each other are a tie, which the kick's direction
+    breaks: a ball sent toward +x is the left side's (in a traced game a
+    shot at the post was credited to the defender 2 cm farther away, and so
+    counted as no shot).
+    """
+    if abs(left_distance_m - right_distance_m) < KICK_TIE_M:
+        return "left" if ball_vx_mps > 0.0 else "right"
+    return "left" if left_distance_m < right_distance_m else "right"
 
 
 def free_roll_shot(ball: tuple[float, float], velocity: tuple[float, float], goal_x: float,
@@ -343,11 +359,14 @@ class PlayTally:
         speed = math.hypot(truth.ball_velocity[0], truth.ball_velocity[1])
         if speed - math.hypot(before.ball_velocity[0], before.ball_velocity[1]) <= KICK_RISE_MPS:
             return
-        standing = [a for a in before.agents if not a.fallen]
-        if not standing:
+        nearest = {}
+        for a in before.agents:
+            if not a.fallen:
+                d = math.hypot(a.x - before.ball[0], a.y - before.ball[1])
+                nearest[a.side] = min(nearest.get(a.side, math.inf), d)
+        if not nearest:
             return
-        kicker = min(standing, key=lambda a: math.hypot(a.x - before.ball[0], a.y - before.ball[1]))
-        side = kicker.side
+        side = kicker_side(nearest.get("left", math.inf), nearest.get("right", math.inf), truth.ball_velocity[0])
         self.kicks[side] += 1
         goal_x = self.field.half_length if side == "left" else -self.field.half_length
         shot, on_target = free_roll_shot((bx, by), truth.ball_velocity[:2], goal_x, self.field.goal_half_width)

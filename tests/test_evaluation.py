@@ -116,3 +116,20 @@ def test_play_tally_sees_no_kick_across_a_gap_in_play_on():
     ev.on_truth(GroundTruth(5, 0.10, 0.0, "PlayOn", (0.2, 0.0, 0.04), (0.0, 0.0, 0.0), agents))
     ev.on_truth(GroundTruth(6, 0.12, 0.0, "PlayOn", (0.2, 0.0, 0.04), (6.0, 0.0, 0.0), agents))
     assert ev.play_summary("left")["kicks"] == 1  # the rise at cycle 6, not the one across the kick-off
+
+
+def test_a_kick_between_two_players_at_the_ball_goes_to_the_side_it_was_kicked_for():
+    from deploy.evaluation import kicker_side
+    from shared.field import SIMSPARK_FIELD
+    assert kicker_side(0.25, 0.60, -5.0) == "left"  # clearly nearer: the direction does not matter
+    assert kicker_side(0.29, 0.27, 5.0) == "left"  # a tie: a ball sent toward +x is left's
+    assert kicker_side(0.27, 0.29, -5.0) == "right"
+    # The traced game's shot at the post: the attacker 2 cm farther than the defender beside it.
+    hl = SIMSPARK_FIELD.half_length
+    ev = GameEvaluator()
+    attacker, defender = AgentTruth("A", "left", 11, hl - 3.0, 1.21 - 0.29, 0.0), AgentTruth("B", "right", 4, hl - 3.0,
+                                                                                            1.21 + 0.27, 0.0)
+    ev.on_truth(GroundTruth(1, 0.02, 0.0, "PlayOn", (hl - 3.0, 1.21, 0.04), (0.0, 0.0, 0.0), [attacker, defender]))
+    ev.on_truth(GroundTruth(2, 0.04, 0.0, "PlayOn", (hl - 2.9, 1.1, 0.04), (4.55, -4.01, 0.0), [attacker, defender]))
+    left = ev.play_summary("left")
+    assert (left["kicks"], left["shots"]) == (1, 1) and ev.play_summary("right")["kicks"] == 0
