@@ -516,3 +516,24 @@ def test_a_profile_s_tactic_goes_to_every_team_that_plays_it_and_parts_must_agre
     with pytest.raises(ConfigError, match="different --tactic"):
         merge_results([result, plain])
     assert merge_results([plain])["tactics"] == {}
+
+
+def test_resuming_from_a_garbled_experiment_json_is_a_clear_error_and_plays_nothing(tmp_path, monkeypatch):
+    import asyncio
+    import deploy.experiment as experiment
+    import deploy.game as game
+    played = []
+
+    async def fake_run_game(plan):
+        played.append(plan.seed)
+        raise AssertionError("nothing may be played")
+
+    monkeypatch.setattr(game, "run_game", fake_run_game)
+    for garbled in ("{not json", json.dumps({"matches": "many"}), json.dumps([1, 2])):
+        (tmp_path / "experiment.json").write_text(garbled)
+        with pytest.raises(ConfigError, match="not an experiment.json"):
+            asyncio.run(experiment.run_hero_experiment(2, 60.0, True, 11, pairings=[("voting", "no-comm")],
+                                                       out_dir=str(tmp_path), resume=True))
+    assert played == []
+    with pytest.raises(ConfigError, match="--run-dir"):
+        experiment.main(["hero", "--resume", "--games", "1"])
