@@ -412,7 +412,9 @@ def merge_results(results: Sequence[dict[str, Any]], allow_mixed_code: bool = Fa
         raise ConfigError(f"the experiments were played by different commits ({', '.join(sorted(commits))}); "
                           "--allow-mixed-code merges them anyway")
     matches.sort(key=lambda m: (m["seed"], m["left_profile"], m["right_profile"]))
-    code_out = {"commit": next(iter(commits)) if len(commits) == 1 else None, "commits": sorted(commits),
+    # One commit only when every part says it was that one: a part without ``code`` may have been another.
+    code_out = {"commit": next(iter(commits)) if len(commits) == 1 and not unknown else None,
+                "commits": sorted(commits),
                 "dirty": dirty, "parts": len(results), "unknown_parts": unknown}
     return _result(matches, code_out, complete=all(r.get("complete", True) for r in results),
                    tactics=results[0].get("tactics", {}) if results else {})
@@ -447,7 +449,9 @@ def print_table(result: dict[str, Any]) -> None:
     code = result.get("code") or {}
     if code:
         print()
-        print(f"code: {code.get('commit') or code.get('commits') or 'unknown'}"
+        known = code.get("commit") or ", ".join(code.get("commits") or []) or "unknown"
+        print(f"code: {known}" + (f" and {code['unknown_parts']} part(s) without a recorded commit"
+                                  if code.get("unknown_parts") and known != "unknown" else "")
               + (" (dirty)" if code.get("dirty") else "")
               + ("" if result.get("complete", True) else "; incomplete: the experiment was interrupted"))
 

@@ -397,7 +397,10 @@ def test_merging_parts_of_different_commits_is_refused_unless_asked_and_unknown_
     assert mixed["code"] == {"commit": None, "commits": ["a" * 40, "b" * 40], "dirty": True, "parts": 2,
                              "unknown_parts": 0}
     same = merge_results([a, old])
-    assert same["code"]["commit"] == "a" * 40 and same["code"]["unknown_parts"] == 1
+    # a part without code may have been played by another commit: no single commit is claimed
+    assert same["code"]["commit"] is None and same["code"]["commits"] == ["a" * 40]
+    assert same["code"]["unknown_parts"] == 1
+    assert merge_results([a, dict(a, matches=m[2:])])["code"]["commit"] == "a" * 40
     assert same["complete"] is True and len(same["matches"]) == 3
 
 
