@@ -83,11 +83,9 @@ class Trial:
     attacker_falls: int
 
 
-def _ball_in_frame(world: World, side: str) -> tuple[float, float, float, float]:
-    b = world.ball
-    if side == "left":
-        return b.x, b.y, b.vx, b.vy
-    return -b.x, -b.y, -b.vx, -b.vy
+def _in_frame(side: str, x: float, y: float) -> tuple[float, float]:
+    """A global point or vector (x, y) in ``side``'s team frame (the right's is the global one mirrored)."""
+    return (x, y) if side == "left" else mirror_point(x, y)
 
 
 def _decide(world: World, a: AgentState, role: Role, cycle: int, params: TacticsParams,
@@ -97,13 +95,12 @@ def _decide(world: World, a: AgentState, role: Role, cycle: int, params: Tactics
     x, y, theta = a.team_pose()
     percept = Percept(me, cycle, cycle * CYCLE_S, cycle * CYCLE_S, "PlayOn", acc_mps2=a.acc_body())
     pose = Pose(me, cycle, x, y, theta, confidence=1.0)
-    bx, by, bvx, bvy = _ball_in_frame(world, a.side)
+    (bx, by), (bvx, bvy) = _in_frame(a.side, world.ball.x, world.ball.y), _in_frame(a.side, world.ball.vx, world.ball.vy)
     others = []
     for o in world.agents.values():
         if o is a:
             continue
-        ox, oy, _ = _mirror_pose(o, a.side)
-        vx, vy = (o.vx, o.vy) if a.side == "left" else (-o.vx, -o.vy)
+        (ox, oy), (vx, vy) = _in_frame(a.side, o.x, o.y), _in_frame(a.side, o.vx, o.vy)
         others.append(PlayerEstimate("Left" if o.side == "left" else "Right", o.unum, o.side == a.side, ox, oy, vx, vy))
     world_model = WorldModel(me, cycle, ball=BallEstimate(bx, by, bvx, bvy, cov=_BALL_COV, age_s=0.0, seen=True),
                              players=others)
@@ -117,14 +114,6 @@ def _decide(world: World, a: AgentState, role: Role, cycle: int, params: Tactics
         except TrackerInputError:
             prediction = None
     return decide_action(me, field, percept, pose, world_model, role, target, prediction, params, players=players)
-
-
-def _mirror_pose(o: AgentState, frame_side: str) -> tuple[float, float, float]:
-    """``o``'s position in ``frame_side``'s team frame (the global one mirrored for the right)."""
-    if frame_side == "left":
-        return o.x, o.y, o.theta
-    x, y = mirror_point(o.x, o.y)
-    return x, y, o.theta + math.pi
 
 
 def _apply(world: World, a: AgentState, action) -> None:
