@@ -78,6 +78,7 @@ import argparse
 import asyncio
 import json
 import math
+import os
 import tempfile
 from collections import defaultdict
 from typing import Any, Iterable, Sequence
@@ -86,9 +87,11 @@ import numpy as np
 
 import deploy.game as game
 from deploy.cli import tactic_overrides
-from deploy.evaluation import KICK_RISE_MPS, GameEvaluator, HeroRule, first_to_meet, kicker_side, meeting_times
-from shared import ball_roll, keys
-from shared.schemas import AgentTruth, GroundTruth, SchemaError, TeamAgreement, decode
+from deploy.evaluation import (
+    KICK_RISE_MPS, HeroRule, TracingEvaluator, first_to_meet, kicker_side, meeting_times, read_trace,
+)
+from shared import ball_roll
+from shared.schemas import AgentTruth, GroundTruth
 from services.coordinator.hero_vote import GOALIE_UNUM
 
 CYCLE_S = 0.02
@@ -102,53 +105,6 @@ KEPT_AFTER_S = 0.3
 KEPT_WITHIN_S = 8.0
 #: a kick leaving the ball slower than this (m/s) is a soft one (a pass)
 SOFT_KICK_MPS = 5.0
-
-
-class TracingEvaluator(GameEvaluator):
-    """The game's evaluator, also keeping a compact record of every PlayOn cycle per side."""
-
-    def __init__(self, hero_rule: HeroRule = HeroRule()) -> None:
-        super().__init__(hero_rule)
-        self.records: list[dict[str, Any]] = []
-        #: side -> the latest observer snapshot's majority Hero (None: nobody elected)
-        self.elected: dict[str, int | None] = {}
-        #: side -> the latest observer snapshot's Hero per agent (unum -> Hero, 0: none)
-        self.by_agent: dict[str, dict[int, int]] = {}
-        self.team_sides: dict[str, str] = {}
-
-    def on_agreement(self, agreement: TeamAgreement) -> None:
-        side = self.team_sides.get(agreement.team)
-        if side is None:
-            return
-        try:
-            by_agent = dict(sorted((int(u), int(h)) for u, h in agreement.hero_by_agent.items()))
-        except ValueError:
-            raise SchemaError(f"listener keys must be unums, got {sorted(agreement.hero_by_agent)}",
-                              "team_agreement.hero_by_agent") from None
-        votes = [h for h in by_agent.values() if h]
-        self.elected[side] = max(sorted(set(votes)), key=votes.count) if votes else None
-        self.by_agent[side] = by_agent
-
-    def on_truth(self, truth: GroundTruth) -> None:
-        new_playon = truth.play_mode == "PlayOn" and truth.cycle not in self._truth
-        super().on_truth(truth)
-        if not new_playon:
-            return
-        for side, (heroes, reason) in self.last_heroes.items():
-            mine = [a for a in truth.agents if a.side == side]
-            self.records.append({
-                "cycle": truth.cycle,
-                "side": side,
-                "reason": reason,
-                "heroes": heroes,
-                "elected": self.elected.get(side),
-                "by_agent": self.by_agent.get(side, {}),
-                "ball": [round(v, 3) for v in truth.ball[:2]],
-                "ball_v": [round(v, 3) for v in truth.ball_velocity[:2]],
-                "players": [[a.unum, round(a.x, 3), round(a.y, 3), round(a.vx, 3), round(a.vy, 3), a.fallen]
-                            for a in mine],
-            })
-        self.last_heroes.clear()
 
 
 def _nearest_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
@@ -349,60 +305,32 @@ def run(argv: Sequence[str] | None = None) -> None:
     args = p.parse_args(list(argv) if argv is not None else None)
     if args.rescore:
         try:
-            with open(args.rescore) as f:
-                records = [json.loads(line) for line in f if line.strip()]
-            result = rescore(records)
+            result = rescore(read_trace(args.rescore))
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise SystemExit(f"bench hero --rescore {args.rescore}: not a readable trace ({exc})") from None
         print(json.dumps({"rescored": args.rescore, **result}))
         return
 
-    evaluator = TracingEvaluator()
-    monitor_class = game.GameMonitor
-
-    class TracingMonitor(monitor_class):  # type: ignore[misc, valid-type]
-        def __init__(self, *args, **kwargs) -> None:
-            super().__init__(*args, **kwargs)
-            evaluator.play.field = self.evaluator.play.field  # the game's field, for shots and thirds
-            self.evaluator = evaluator
-
-        def start(self, session) -> None:
-            super().start(session)
-
-            def on_agreement(_key: str, _kind, payload: bytes) -> None:
-                try:
-                    evaluator.on_agreement(decode(payload, TeamAgreement))
-                except SchemaError:
-                    self.bad_payloads += 1
-
-            for team in plan.teams:
-                evaluator.team_sides[team.name] = team.side
-                self._subs.append(session.declare_subscriber(keys.observer_view(team.name), self.bridge(on_agreement)))
-
     n = args.players
+    run_dir = tempfile.mkdtemp(prefix="bench-hero-")
     plan = game.GamePlan(
         seconds=args.seconds, fast=True, seed=args.seed,
         teams=[game.TeamPlan("Apollo3D", "left", n, args.profile, tactic_overrides(args.tactic)),
                game.TeamPlan("Opponent", "right", n, args.opponent_profile,
                              tactic_overrides(args.opponent_tactic, "--opponent-tactic"))],
-        run_dir=tempfile.mkdtemp(prefix="bench-hero-"),
+        run_dir=run_dir,
+        # The game writes the trace as it plays (deploy.evaluation.TracingEvaluator); the bench reads it back.
+        hero_trace=os.path.abspath(args.trace) if args.trace else "hero-trace.jsonl",
     )
-    game.GameMonitor = TracingMonitor  # the bench's own process only: run_game builds its monitor from it
-    try:
-        summary = asyncio.run(game.run_game(plan))
-    finally:
-        game.GameMonitor = monitor_class
-    if args.trace:
-        with open(args.trace, "w") as f:
-            for r in evaluator.records:
-                f.write(json.dumps(r) + "\n")
-    out = {"players": n, "seconds": args.seconds, "seed": args.seed, "play": play_stats(evaluator.records),
+    summary = asyncio.run(game.run_game(plan))
+    records = read_trace(summary["hero_trace"])
+    out = {"players": n, "seconds": args.seconds, "seed": args.seed, "play": play_stats(records),
            "sides": {}}
     for side in ("left", "right"):
         team = summary["teams"][side]
         out["sides"][side] = {"profile": team["profile"], "goals": team["goals"], "hero": team["hero"],
                               "play": team.get("play"), "tactics": team.get("tactics"),
-                              **analyse(evaluator.records, side)}
+                              **analyse(records, side)}
     print(json.dumps(out))
 
 

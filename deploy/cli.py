@@ -131,6 +131,7 @@ def _plan_from_args(args: argparse.Namespace, teams) -> "Any":
         "secrets_dir": game.get("secrets_dir", ""),
         "hosts": load_hosts(file_values.get("hosts")),
         "host": args.host or "",
+        "hero_trace": getattr(args, "hero_trace", None) or game.get("hero_trace", ""),
     }
     plan_values["teams"] = [TeamPlan(**t) for t in teams]
     if getattr(args, "server", None):
@@ -251,6 +252,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--no-access-control", action="store_true",
                        help="no Zenoh authentication nor access-control rules (they are on by default)")
         p.add_argument("--host", help="run only this [[hosts]] entry's share of the game (the TOML's hosts)")
+        p.add_argument("--hero-trace", metavar="FILE",
+                       help="write the Hero trace (a JSON line per PlayOn cycle and side: the ball, every player, "
+                            "the acting Heroes, whom the team elected) to FILE, relative to the run directory; "
+                            "apollo3d bench hero --rescore FILE scores it again")
 
     p = sub.add_parser("game", help="a full game on the embedded server (or rcssservermj), with its report")
     game_args(p)

@@ -85,15 +85,18 @@ two Heroes, whoever is nearer.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
 from collections import Counter, OrderedDict
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
 
 from shared import ball_roll
 from shared.field import SIMSPARK_FIELD, FieldModel
-from shared.schemas import EstimateLog, GroundTruth
+from shared.schemas import EstimateLog, GroundTruth, SchemaError, TeamAgreement
 
 #: the server's cycle (s)
 CYCLE_S = 0.02
@@ -553,3 +556,104 @@ class GameEvaluator:
                 "samples_unseen": len(self.ball_err_unseen),
             },
         }
+
+
+class TracingEvaluator(GameEvaluator):
+    """The game's evaluator that also records every PlayOn cycle per side: the Hero trace.
+
+    One record per PlayOn cycle and side (global frame, metres, m/s)::
+
+        {"cycle", "side", "reason": hero_cycle_reason, "heroes": acting unums,
+         "elected": the Hero most of the side's agents elect (the team observer's
+                    view; None without one: no-comm, nearest, or not heard yet),
+         "by_agent": {unum: the Hero that agent elects, 0 none},
+         "ball": [x, y], "ball_v": [vx, vy],
+         "players": [[unum, x, y, vx, vy, fallen], ...]}
+
+    ``sink`` receives each record as it is made (the game writes them to a
+    JSON-lines file, :func:`write_trace_line`); with ``keep`` they are also
+    kept in :attr:`records` (``bench hero`` analyses them in memory). A trace
+    is scored again with :func:`bench.hero.rescore`.
+    """
+
+    def __init__(self, hero_rule: HeroRule = HeroRule(), field: FieldModel = SIMSPARK_FIELD,
+                 sink: Callable[[dict[str, Any]], None] | None = None, keep: bool = True) -> None:
+        super().__init__(hero_rule, field=field)
+        self.records: list[dict[str, Any]] = []
+        self.sink = sink
+        self.keep = keep
+        #: side -> the latest observer snapshot's majority Hero (None: nobody elected)
+        self.elected: dict[str, int | None] = {}
+        #: side -> the latest observer snapshot's Hero per agent (unum -> Hero, 0: none)
+        self.by_agent: dict[str, dict[int, int]] = {}
+        #: team name -> side, for the observer's snapshots
+        self.team_sides: dict[str, str] = {}
+
+    def on_agreement(self, agreement: TeamAgreement) -> None:
+        """Take the team observer's snapshot; a listener key that is not a unum is a :class:`SchemaError`."""
+        side = self.team_sides.get(agreement.team)
+        if side is None:
+            return
+        try:
+            by_agent = dict(sorted((int(u), int(h)) for u, h in agreement.hero_by_agent.items()))
+        except ValueError:
+            raise SchemaError(f"listener keys must be unums, got {sorted(agreement.hero_by_agent)}",
+                              "team_agreement.hero_by_agent") from None
+        votes = [h for h in by_agent.values() if h]
+        self.elected[side] = max(sorted(set(votes)), key=votes.count) if votes else None
+        self.by_agent[side] = by_agent
+
+    def on_truth(self, truth: GroundTruth) -> None:
+        new_playon = truth.play_mode == "PlayOn" and truth.cycle not in self._truth
+        super().on_truth(truth)
+        if not new_playon:
+            return
+        for side, (heroes, reason) in self.last_heroes.items():
+            mine = [a for a in truth.agents if a.side == side]
+            record = {
+                "cycle": truth.cycle,
+                "side": side,
+                "reason": reason,
+                "heroes": heroes,
+                "elected": self.elected.get(side),
+                "by_agent": self.by_agent.get(side, {}),
+                "ball": [round(v, 3) for v in truth.ball[:2]],
+                "ball_v": [round(v, 3) for v in truth.ball_velocity[:2]],
+                "players": [[a.unum, round(a.x, 3), round(a.y, 3), round(a.vx, 3), round(a.vy, 3), a.fallen]
+                            for a in mine],
+            }
+            if self.keep:
+                self.records.append(record)
+            if self.sink is not None:
+                self.sink(record)
+        self.last_heroes.clear()
+
+
+def write_trace_line(f, record: dict[str, Any]) -> None:
+    """One Hero-trace record as a line of JSON on the open text file ``f``."""
+    f.write(json.dumps(record, separators=(",", ":")) + "\n")
+
+
+def read_trace(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """The records of a Hero trace (JSON lines, :class:`TracingEvaluator`).
+
+    Raises ValueError naming the line for a line that is not a JSON object
+    with the record's keys. A last line without its newline that does not
+    parse is a write cut short (the game was killed) and is left out.
+    """
+    records = []
+    with open(path) as f:
+        lines = f.readlines()
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            r = json.loads(line)
+        except ValueError as exc:
+            if n == len(lines) and not line.endswith("\n"):
+                break
+            raise ValueError(f"{path}:{n}: not JSON ({exc})") from None
+        if not isinstance(r, dict) or not {"cycle", "side", "ball", "ball_v", "players"} <= r.keys():
+            raise ValueError(f"{path}:{n}: not a Hero-trace record (needs cycle, side, ball, ball_v, players)")
+        records.append(r)
+    return records

@@ -55,6 +55,13 @@ files) is counted in ``code.unknown_parts``. Parts played with different
 plays the profile, on either side; ``tactics`` in the result records them,
 per profile. Compare a variant with the defaults by playing it against
 the same opponent as an earlier experiment.
+
+Every game also writes its Hero trace, ``<game dir>/hero-trace.jsonl``
+(:class:`deploy.evaluation.TracingEvaluator`: per PlayOn cycle and side the
+ball, every player, the acting Heroes and whom the team elected; about 3
+MB per 60 s game), named in its match as ``hero_trace``: a game that went
+badly can be looked into afterwards (``apollo3d bench hero --rescore
+FILE``), and a revised Hero rule scored on the games already played.
 """
 
 from __future__ import annotations
@@ -90,6 +97,8 @@ __all__ = [
 ]
 
 PROFILES = ("voting", "nearest", "no-comm")
+#: each game's Hero trace, in its run directory
+HERO_TRACE = "hero-trace.jsonl"
 DEFAULT_PAIRINGS: tuple[tuple[str, str], ...] = (
     ("voting", "nearest"),
     ("voting", "no-comm"),
@@ -176,6 +185,7 @@ def match_record(game: ScheduledGame, summary: dict[str, Any]) -> dict[str, Any]
         "right": right,
         "sim_seconds": summary.get("sim_seconds"),
         "run_dir": summary.get("run_dir"),
+        "hero_trace": summary.get("hero_trace"),
     }
 
 
@@ -361,6 +371,8 @@ async def run_hero_experiment(
             teams=[TeamPlan("Apollo3D", "left", players, g.left, tactics.get(g.left, {})),
                    TeamPlan("Opponent", "right", players, g.right, tactics.get(g.right, {}))],
             run_dir=str(root / f"g{g.index}-{g.left}-vs-{g.right}"),
+            # Every game keeps its Hero trace: a bad game can be looked into, and rescored by a later rule.
+            hero_trace=HERO_TRACE,
         )
         summary = await run_game(plan)
         if summary.get("interrupted"):

@@ -43,12 +43,12 @@ from shared import keys
 from shared.field import SIMSPARK_FIELD, FieldModel, field_by_name
 from shared.config import ConfigError, ZenohSettings, zenoh_config
 from shared.framing import frame
-from shared.schemas import EstimateLog, GameClock, GroundTruth, SchemaError, ServiceStatus, decode
+from shared.schemas import EstimateLog, GameClock, GroundTruth, SchemaError, ServiceStatus, TeamAgreement, decode
 
 from deploy.access import AccessFiles, ensure_access, principal_of
 from shared.platform import Platform, parse_server_url, platform_by_name, platform_of_server
 
-from deploy.evaluation import GameEvaluator
+from deploy.evaluation import GameEvaluator, TracingEvaluator, write_trace_line
 from deploy.faults import LivenessWatch
 from deploy.hosts import HostPlan, Placement, process_of_alive_key, single_host, validate_hosts
 
@@ -113,6 +113,10 @@ class GamePlan:
     hosts: list[HostPlan] = field(default_factory=list)
     #: run only this host's share of ``hosts`` (empty: every host's, here)
     host: str = ""
+    #: write the Hero trace (one JSON line per PlayOn cycle and side: the ball, every player, the
+    #: acting Heroes and who the team elected; deploy.evaluation.TracingEvaluator) to this file,
+    #: relative to ``run_dir``; empty: none. ``bench hero --rescore`` scores it again.
+    hero_trace: str = ""
 
     def __post_init__(self) -> None:
         if self.server not in SERVERS:
@@ -126,6 +130,8 @@ class GamePlan:
             raise ConfigError(f"layout must be one of {', '.join(LAYOUTS)}, not {self.layout!r}")
         if self.seconds <= 0:
             raise ConfigError(f"seconds must be positive, not {self.seconds}")
+        if not isinstance(self.hero_trace, str):
+            raise ConfigError(f"hero_trace must be a file name, not {self.hero_trace!r}")
         names = [t.name for t in self.teams]
         if len(set(names)) != len(names):
             raise ConfigError("the two teams need different names")
@@ -200,13 +206,25 @@ def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 class GameMonitor:
     """The deploy's own view of the game over Zenoh: liveliness, clock and service status."""
 
-    def __init__(self, field: FieldModel = SIMSPARK_FIELD) -> None:
+    def __init__(self, field: FieldModel = SIMSPARK_FIELD, hero_trace: str | Path | None = None,
+                 teams: dict[str, str] | None = None, keep_trace: bool = False) -> None:
+        """``hero_trace``: a file for the Hero trace (:class:`~deploy.evaluation.TracingEvaluator`),
+        which then also listens to the observers of ``teams`` (name -> side); ``keep_trace``: keep
+        the records in ``evaluator.records`` too."""
         self.alive: set[str] = set()
         self.clock: GameClock | None = None
         self.status: dict[str, ServiceStatus] = {}
         self.bad_payloads = 0
         self.token_drops = 0
-        self.evaluator = GameEvaluator(field=field)
+        self._trace_file = None
+        self.evaluator: GameEvaluator
+        if hero_trace:
+            self._trace_file = open(hero_trace, "w")
+            f = self._trace_file
+            self.evaluator = TracingEvaluator(field=field, sink=lambda r: write_trace_line(f, r), keep=keep_trace)
+            self.evaluator.team_sides = dict(teams or {})
+        else:
+            self.evaluator = GameEvaluator(field=field)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._subs: list[Any] = []
 
@@ -231,6 +249,9 @@ class GameMonitor:
         # The deploy is an evaluation tool: it may read the truth, the agents never do.
         self._subs.append(session.declare_subscriber(keys.TRUTH, bridge(self._on_truth)))
         self._subs.append(session.declare_subscriber(keys.ALL_EVAL, bridge(self._on_eval)))
+        if isinstance(self.evaluator, TracingEvaluator):
+            for team in self.evaluator.team_sides:
+                self._subs.append(session.declare_subscriber(keys.observer_view(team), bridge(self._on_agreement)))
 
     def _on_alive(self, key: str, kind, _payload: bytes) -> None:
         import zenoh
@@ -259,6 +280,14 @@ class GameMonitor:
         except SchemaError:
             self.bad_payloads += 1
 
+    def _on_agreement(self, _key: str, _kind, payload: bytes) -> None:
+        if not isinstance(self.evaluator, TracingEvaluator):
+            return  # only the trace records the observers' view
+        try:
+            self.evaluator.on_agreement(decode(payload, TeamAgreement))
+        except SchemaError:
+            self.bad_payloads += 1
+
     def _on_status(self, key: str, _kind, payload: bytes) -> None:
         try:
             self.status[key] = decode(payload, ServiceStatus)
@@ -270,6 +299,8 @@ class GameMonitor:
             with contextlib.suppress(Exception):
                 sub.undeclare()
         self._subs.clear()
+        if self._trace_file is not None:
+            self._trace_file.close()
 
 
 def expected_alive(plan: GamePlan, embedded: bool) -> dict[str, list[str]]:
@@ -553,6 +584,7 @@ def build_summary(
         "seed": plan.seed,
         "layout": plan.layout,
         "run_dir": str(sup.run_dir),
+        "hero_trace": str(Path(sup.run_dir) / plan.hero_trace) if plan.hero_trace else None,
         "teams": {},
     }
     for team in plan.teams:
@@ -774,7 +806,8 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
     (run_dir / "plan.json").write_text(json.dumps(asdict(plan), indent=2))
-    mon = GameMonitor(field_by_name(plan.field_name))
+    trace_path = run_dir / plan.hero_trace if plan.hero_trace else None
+    mon = GameMonitor(field_by_name(plan.field_name), trace_path, {t.name: t.side for t in plan.teams})
     if plan.server_url:
         # Someone else's server: we do not referee it, and it may never leave BeforeKickOff.
         mon.evaluator.estimate_modes = None

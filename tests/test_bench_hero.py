@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from bench.hero import TracingEvaluator, play_stats
+from bench.hero import play_stats
+from deploy.evaluation import TracingEvaluator
 from shared.schemas import AgentTruth, GroundTruth, SchemaError, TeamAgreement
 
 

@@ -278,7 +278,7 @@ def test_aggregation_sums_goals_and_averages_fractions_per_profile():
 @pytest.mark.integration
 def test_one_tiny_experiment_runs_end_to_end(tmp_path):
     out = subprocess.run(
-        cli("experiment", "hero", "--games", "1", "--seconds", "3", "--fast", "--players", "2", "--json",
+        cli("experiment", "hero", "--games", "1", "--seconds", "6", "--fast", "--players", "2", "--json",
             "--pairings", "voting:no-comm", "--run-dir", str(tmp_path / "exp")),
         cwd=REPO, capture_output=True, text=True, timeout=240,
     )
@@ -299,7 +299,7 @@ def test_one_tiny_experiment_runs_end_to_end(tmp_path):
     assert (match["seed"], match["left_profile"], match["right_profile"]) == (0, "voting", "no-comm")
     assert "[1/1] seed 0: voting vs no-comm" in out.stderr
     summary = json.loads((tmp_path / "exp" / "g0-voting-vs-no-comm" / "summary.json").read_text())
-    assert summary["sim_seconds"] >= 3.0
+    assert summary["sim_seconds"] >= 6.0
     for side in ("left", "right"):
         team = summary["teams"][side]
         assert team["services"]["alive"] == team["services"]["expected"] == 2 * 4 + 2  # the observer too
@@ -308,6 +308,21 @@ def test_one_tiny_experiment_runs_end_to_end(tmp_path):
     assert set(summary["teams"]["left"]["play"]) == {"kicks", "shots", "on_target", "attacking_third_fraction",
                                                      "mean_ball_advance_m"}
     assert json.loads((tmp_path / "exp" / "experiment.json").read_text()) == result
+    # The game's Hero trace: a line per PlayOn cycle and side, scoring again to the summary's figures.
+    from bench.hero import rescore
+    from deploy.evaluation import read_trace
+    trace = tmp_path / "exp" / "g0-voting-vs-no-comm" / "hero-trace.jsonl"
+    assert match["hero_trace"] == summary["hero_trace"] == str(trace)
+    records = read_trace(trace)
+    again = rescore(records)
+    for side in ("left", "right"):
+        hero = summary["teams"][side]["hero"]
+        assert sum(r["side"] == side for r in records) == hero["playon_cycles"] > 0
+        # positions kept to the millimetre: the same rule within a cycle or two
+        assert abs(again["sides"][side]["hero"]["single_hero_fraction"] - hero["single_hero_fraction"]) \
+            <= 2 / hero["playon_cycles"]
+    # voting's observer was heard: the trace says whom the team elected
+    assert any(r["elected"] is not None for r in records if r["side"] == "left")
 
 
 def test_the_first_to_the_ball_among_players_who_cannot_meet_it_soon_is_the_nearest_to_where_it_goes():
