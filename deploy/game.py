@@ -603,6 +603,8 @@ def build_summary(
             # A server that is not ours does not count its players for us: ask our agent_io's.
             connected = sum(1 for st in io if st.gauges.get("connected") == 1.0)
         exp = expected[team.name]
+        coordinators = [st for st in statuses if st.service == "coordinator"]
+        reused = [st.gauges["plans_reused_fraction"] for st in coordinators if "plans_reused_fraction" in st.gauges]
         summary["teams"][side] = {
             "name": team.name,
             "profile": team.profile,
@@ -622,6 +624,9 @@ def build_summary(
             "decode_errors": _sum_counter(statuses, "decode_errors"),
             "decision_timeouts": _sum_counter(io, "decision_timeouts"),
             "late_actions": _sum_counter(io, "late_actions"),
+            # the share of cycles whose formation and role plan were reused unchanged (Tactician), mean
+            # over the team's coordinators; None before any reported it
+            "plans_reused_fraction": round(sum(reused) / len(reused), 4) if reused else None,
             # actions the server has no effector for (walk, kick, get-up on a real server), by kind
             "unavailable_actions": {
                 k[len("unavailable_"):]: _sum_counter(io, k)
@@ -635,7 +640,6 @@ def build_summary(
             summary["teams"][side]["channel"] = channel_summary(channel)
         elif plan.platform.name != "simspark":
             # No emulator: what the server carried, as the agents counted it.
-            coordinators = [st for st in statuses if st.service == "coordinator"]
             summary["teams"][side]["channel"] = {
                 "said": _sum_counter(io, "says_sent"),
                 "heard": _sum_counter(io, "hears_published"),

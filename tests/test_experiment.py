@@ -304,6 +304,7 @@ def test_one_tiny_experiment_runs_end_to_end(tmp_path):
         team = summary["teams"][side]
         assert team["services"]["alive"] == team["services"]["expected"] == 2 * 4 + 2  # the observer too
         assert team["hero"]["role_conflicts"] is not None  # its observer reported
+        assert 0.0 <= team["plans_reused_fraction"] <= 1.0  # the coordinators' gauge reached the summary
     assert summary["hero"] == summary["teams"]["left"]["hero"]
     assert set(summary["teams"]["left"]["play"]) == {"kicks", "shots", "on_target", "attacking_third_fraction",
                                                      "mean_ball_advance_m"}
