@@ -217,11 +217,15 @@ class GameMonitor:
         self.bad_payloads = 0
         self.token_drops = 0
         self._trace_file = None
+        #: Hero-trace lines that could not be written (the first failure stops the trace, not the game)
+        self.trace_lost = 0
         self.evaluator: GameEvaluator
         if hero_trace:
-            self._trace_file = open(hero_trace, "w")
-            f = self._trace_file
-            self.evaluator = TracingEvaluator(field=field, sink=lambda r: write_trace_line(f, r), keep=keep_trace)
+            try:
+                self._trace_file = open(hero_trace, "w")
+            except OSError as exc:
+                raise ConfigError(f"hero_trace: cannot write {hero_trace} ({exc.strerror or exc})") from None
+            self.evaluator = TracingEvaluator(field=field, sink=self._write_trace, keep=keep_trace)
             self.evaluator.team_sides = dict(teams or {})
         else:
             self.evaluator = GameEvaluator(field=field)
@@ -280,6 +284,19 @@ class GameMonitor:
         except SchemaError:
             self.bad_payloads += 1
 
+    def _write_trace(self, record: dict[str, Any]) -> None:
+        if self._trace_file is None:
+            self.trace_lost += 1
+            return
+        try:
+            write_trace_line(self._trace_file, record)
+        except OSError as exc:  # a full disk: the game goes on, the trace stops here
+            self.trace_lost += 1
+            log.warning("hero trace stopped: %s", exc)
+            with contextlib.suppress(OSError):
+                self._trace_file.close()
+            self._trace_file = None
+
     def _on_agreement(self, _key: str, _kind, payload: bytes) -> None:
         if not isinstance(self.evaluator, TracingEvaluator):
             return  # only the trace records the observers' view
@@ -300,7 +317,9 @@ class GameMonitor:
                 sub.undeclare()
         self._subs.clear()
         if self._trace_file is not None:
-            self._trace_file.close()
+            with contextlib.suppress(OSError):
+                self._trace_file.close()
+            self._trace_file = None
 
 
 def expected_alive(plan: GamePlan, embedded: bool) -> dict[str, list[str]]:
@@ -585,6 +604,8 @@ def build_summary(
         "layout": plan.layout,
         "run_dir": str(sup.run_dir),
         "hero_trace": str(Path(sup.run_dir) / plan.hero_trace) if plan.hero_trace else None,
+        # records left out of the trace after a write failed (0: the trace is whole)
+        "hero_trace_lost": mon.trace_lost,
         "teams": {},
     }
     for team in plan.teams:
@@ -787,6 +808,12 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
 
     run_dir = Path(plan.run_dir or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-seed{plan.seed}")
     run_dir.mkdir(parents=True, exist_ok=True)
+    # First, as it may refuse the plan (a trace file it cannot write) before anything starts.
+    trace_path = run_dir / plan.hero_trace if plan.hero_trace else None
+    mon = GameMonitor(field_by_name(plan.field_name), trace_path, {t.name: t.side for t in plan.teams})
+    if plan.server_url:
+        # Someone else's server: we do not referee it, and it may never leave BeforeKickOff.
+        mon.evaluator.estimate_modes = None
     # Two standby interpreters serve restarts in a fraction of a second (deploy.standby).
     sup = Supervisor(run_dir, standbys=2)
     net = GameNetwork.for_plan(plan, run_dir)
@@ -810,11 +837,6 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
     (run_dir / "plan.json").write_text(json.dumps(asdict(plan), indent=2))
-    trace_path = run_dir / plan.hero_trace if plan.hero_trace else None
-    mon = GameMonitor(field_by_name(plan.field_name), trace_path, {t.name: t.side for t in plan.teams})
-    if plan.server_url:
-        # Someone else's server: we do not referee it, and it may never leave BeforeKickOff.
-        mon.evaluator.estimate_modes = None
     session = None
     interactive = sys.stderr.isatty()
     wall0 = time.monotonic()

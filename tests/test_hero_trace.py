@@ -74,3 +74,32 @@ def test_reading_a_trace_skips_a_line_cut_by_a_kill_and_names_a_garbled_one(tmp_
 def test_a_trace_name_that_is_not_a_string_is_a_configuration_error():
     with pytest.raises(ConfigError, match="hero_trace"):
         GamePlan(hero_trace=5)  # type: ignore[arg-type]
+
+
+def test_a_trace_file_that_cannot_be_opened_is_a_configuration_error(tmp_path):
+    with pytest.raises(ConfigError, match="hero_trace: cannot write"):
+        GameMonitor(hero_trace=tmp_path / "no" / "such" / "dir" / "t.jsonl")
+
+
+class _FullDisk:
+    def __init__(self, ok_lines: int) -> None:
+        self.ok_lines, self.lines, self.closed = ok_lines, [], False
+
+    def write(self, text: str) -> None:
+        if len(self.lines) >= self.ok_lines:
+            raise OSError(28, "No space left on device")
+        self.lines.append(text)
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_a_failed_trace_write_stops_the_trace_counts_what_is_lost_and_the_evaluation_goes_on(tmp_path):
+    mon = GameMonitor(hero_trace=tmp_path / "t.jsonl", teams={"A": "left", "B": "right"})
+    mon._trace_file.close()
+    disk = mon._trace_file = _FullDisk(ok_lines=3)
+    for cycle in range(1, 5):  # 4 cycles x 2 sides = 8 records; the 4th write fails
+        mon._on_truth("", None, encode(_truth(cycle)))
+    assert len(disk.lines) == 3 and disk.closed and mon.trace_lost == 5
+    assert mon.evaluator.hero_summary("left")["playon_cycles"] == 4  # the figures do not depend on the trace
+    mon.close()
