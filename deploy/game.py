@@ -648,6 +648,8 @@ def build_summary(
             # the share of cycles whose formation and role plan were reused unchanged (Tactician), mean
             # over the team's coordinators; None before any reported it
             "plans_reused_fraction": round(sum(reused) / len(reused), 4) if reused else None,
+            # cycles the team's players held still as the understudy (tactics understudy_hold_s)
+            "understudy_cycles": int(sum(st.gauges.get("understudy_cycles", 0.0) for st in coordinators)),
             # actions the server has no effector for (walk, kick, get-up on a real server), by kind
             "unavailable_actions": {
                 k[len("unavailable_"):]: _sum_counter(io, k)

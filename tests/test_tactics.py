@@ -251,6 +251,37 @@ def test_voting_follows_the_team_tally_not_the_own_opinion():
     assert d.target is not None
 
 
+def test_the_understudy_holds_still_facing_the_ball_until_elected_or_its_hold_runs_out():
+    me = agent(5)
+    ball = (0.0, 0.0)
+    # My own vote names me (nearest), the team's tally elects 7: without the hold I walk to my slot.
+    reports = [heard(me, u, (-3.0 + u * 0.1, 2.0 * (u - 4)), ball, vote=7, weight=0.9) for u in (2, 3, 4, 7)]
+    my_pose = pose(me, -1.2, 0.8, -1.5)  # facing away from the ball, to its lower left
+
+    def step(t, cycle, reps=reports):
+        d = t.step(percept(me, cycle), dataclasses.replace(my_pose, cycle=cycle), world(me, ball, cycle=cycle),
+                   [dataclasses.replace(r, cycle=cycle - 1) for r in reps])
+        return d, np.hypot(*d.action.walk[:2])
+
+    d, speed = step(Tactician(me, FIELD, profile="voting"), 100)
+    assert d.vote.hero == 5 and d.hero == 7 and speed > 0.1  # the control: off by default
+    t = Tactician(me, FIELD, profile="voting", params=dataclasses.replace(P, understudy_hold_s=0.5))
+    d, speed = step(t, 100)
+    assert d.vote.hero == 5 and d.hero == 7
+    assert speed == 0.0 and d.action.walk[2] > 0.5  # standing, turning left toward the ball
+    assert step(t, 125)[1] == 0.0  # 0.5 s on: still holding
+    assert step(t, 126)[1] > 0.1  # the hold ran out: to its slot after all
+    assert t.understudy_cycles == 2  # the cycles it held (two steps here)
+    # Elected at last: the Hero goes for the ball; the hold starts afresh the next time.
+    mine = [dataclasses.replace(r, vote_hero=5) for r in reports]
+    d, speed = step(t, 127, mine)
+    assert d.hero == 5 and d.role == Role.HERO and speed > 0.1
+    assert step(t, 128)[1] == 0.0
+    # Other profiles never hold (no tally to wait for).
+    d, speed = step(Tactician(me, FIELD, profile="no-comm", params=dataclasses.replace(P, understudy_hold_s=0.5)), 100)
+    assert speed > 0.1
+
+
 def test_the_vote_uses_the_tracker_s_ball_velocity_to_hand_a_kicked_ball_on():
     # Player 8 has just kicked the ball toward +x at 5 m/s; its forward 11 stands 4.5 m down the path.
     me = agent(8)
@@ -456,7 +487,8 @@ def test_a_formation_player_near_the_ball_never_walks_toward_it_nor_where_it_wil
 
 def test_the_new_behaviour_settings_refuse_bad_values():
     from services.coordinator.hero_behaviour import HeroParams
-    for name in ("contact_avoid_m", "contact_body_m", "contact_floor_mps", "contact_gain_per_s", "keep_off_ball_m"):
+    for name in ("contact_avoid_m", "contact_body_m", "contact_floor_mps", "contact_gain_per_s", "keep_off_ball_m",
+                 "understudy_hold_s"):
         for bad in (-0.1, math.nan, math.inf):
             with pytest.raises(ValueError, match=name):
                 TacticsParams(**{name: bad})

@@ -241,6 +241,8 @@ class CoordinatorService(Service):
                 # How often the role plan's inputs (the heard messages) were unchanged since the last cycle.
                 self.gauges["plans_reused_fraction"] = tactician.plans_reused / max(
                     tactician.plans_reused + tactician.plans_computed, 1)
+                # Cycles it held still as the understudy (TacticsParams.understudy_hold_s; 0 when off).
+                self.gauges["understudy_cycles"] = float(tactician.understudy_cycles)
                 self._last_vote = decision.vote
                 self._last_proposal = decision.proposal
                 self.gauges["hero"] = float(decision.hero or 0)

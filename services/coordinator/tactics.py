@@ -143,11 +143,16 @@ class TacticsParams:
     contact_gain_per_s: float = 0.8
     #: a formation player this near the ball (or its rest point) never walks toward it (:func:`keep_off_ball`)
     keep_off_ball_m: float = 2.6
+    #: voting: a field player whose own vote names itself while the team elects another holds still,
+    #: facing the ball, for up to this long (s) instead of walking to its slot (:meth:`Tactician.step`,
+    #: "the understudy"); 0: never
+    understudy_hold_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("avoid_ball_m", "arrive_m", "goalie_line_offset_m",
                      "goalie_post_margin_m", "goalie_cross_slack_m", "max_report_age_s", "cycle_s",
-                     "contact_avoid_m", "contact_body_m", "contact_floor_mps", "contact_gain_per_s", "keep_off_ball_m"):
+                     "contact_avoid_m", "contact_body_m", "contact_floor_mps", "contact_gain_per_s", "keep_off_ball_m",
+                     "understudy_hold_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
@@ -276,6 +281,7 @@ def decide_action(
     params: TacticsParams | None = None,
     beamed: bool = False,
     players: int | None = None,
+    hold: bool = False,
 ) -> Action:
     """This cycle's action for an agent in ``role`` with slot ``target_xy`` (module docstring).
 
@@ -283,7 +289,9 @@ def decide_action(
     prediction (the goalie's crossing point); ``beamed``: a beam was sent
     recently (the skeleton's beam logic); ``players``: the team size (default
     the field's), for the kick-off spots. A field player without a slot
-    holds its kick-off spot.
+    holds its kick-off spot. ``hold``: a field player that is neither Hero
+    nor goalie stands where it is, turning to face the ball (the understudy,
+    :meth:`Tactician.step`).
     """
     p = params or TacticsParams()
     b = p.behaviour
@@ -330,6 +338,9 @@ def decide_action(
         head = scan
     if waypoint == final and math.hypot(final[0] - pose.x, final[1] - pose.y) < p.arrive_m:
         walk = (0.0, 0.0, walk[2])  # at the slot: only keep turning to the ball
+    elif hold and role != Role.GOALIE:
+        # The understudy: stand, turning to face the ball.
+        walk = (0.0, 0.0, max(-b.max_turn, min(b.max_turn, b.turn_gain * wrap_angle(face - pose.theta))))
     if role != Role.GOALIE:
         walk = keep_off_ball(pose, walk, ball, (ball_est.vx, ball_est.vy), p)
     return Action(agent, cycle, walk=limit_closing(pose, walk, robots, p), head=head)
@@ -425,6 +436,10 @@ class Tactician:
         #: role plans computed, and reused because their inputs had not changed
         self.plans_computed = 0
         self.plans_reused = 0
+        #: the cycle this agent became the understudy (its vote names itself, the team elects another)
+        self._understudy_since: int | None = None
+        #: cycles it held still as the understudy
+        self.understudy_cycles = 0
 
     # -- own messages ------------------------------------------------------------------------
     def remember_sent(self, message: TeamMessage, sent_cycle: int) -> None:
@@ -510,6 +525,32 @@ class Tactician:
         self.plans_computed += 1
         return plan
 
+    def _understudy(self, cycle: int, vote: Vote | None, hero: int | None) -> bool:
+        """Whether to hold still this cycle as the understudy (``TacticsParams.understudy_hold_s``).
+
+        With voting the team's Hero is the tally of the heard votes, a new one
+        every two cycles; when the ball is kicked toward a player, its own
+        vote names it at once, but the team elects it only a few messages
+        later. Walking on to its slot meanwhile (away from the ball: the slots
+        keep clear of it) it must then turn round, about 0.4 s at the walk's
+        1.5 m/s^2, during which nobody goes for the ball. Holding still,
+        facing the ball, it starts from rest instead. The hold ends when the
+        team elects it or another player in its own vote, or after
+        ``understudy_hold_s`` (its view may simply be wrong).
+        """
+        hold_s = self.params.understudy_hold_s
+        me = self.agent.unum
+        if not (self.profile == Profile.VOTING and hold_s > 0.0 and vote is not None and vote.hero == me
+                and hero is not None and hero != me):
+            self._understudy_since = None
+            return False
+        if self._understudy_since is None:
+            self._understudy_since = cycle
+        if (cycle - self._understudy_since) * self.params.cycle_s > hold_s:
+            return False
+        self.understudy_cycles += 1
+        return True
+
     # -- one cycle ----------------------------------------------------------------------------------
     def step(
         self,
@@ -588,5 +629,5 @@ class Tactician:
             except TrackerInputError:
                 prediction = None
         action = decide_action(self.agent, self.field, percept, pose, world, role, target, prediction, p, beamed,
-                               self.players)
+                               self.players, hold=self._understudy(cycle, vote, hero))
         return Decision(self.profile, hero, vote, kind, plan.proposal.roles, role, target, action, plan)
