@@ -12,11 +12,12 @@ same shape, with ``profile`` and ``goals`` None (the trace does not hold
 them). The trace keeps positions to the millimetre, so the same rule gives
 the game's figures to within a cycle or so.
 
-One :func:`~deploy.game.run_game` (fast mode, embedded server, Zenoh) whose
-evaluator also keeps, per PlayOn cycle and side, what
-:func:`deploy.evaluation.hero_cycle_reason` needs: the ball and every
-player's true position, velocity and fallen flag. Printed (JSON, last line
-of stdout), per side:
+One :func:`~deploy.game.run_game` (fast mode, embedded server, Zenoh) that
+writes its Hero trace (``GamePlan.hero_trace``,
+:class:`deploy.evaluation.TracingEvaluator`): per PlayOn cycle and side what
+:func:`deploy.evaluation.hero_cycle_reason` needs, the ball and every
+player's true position, velocity and fallen flag; the bench reads it back.
+Printed (JSON, last line of stdout), per side:
 
 ``hero``
     the summary's Hero block (``single_hero_fraction``, ``breakdown`` by
