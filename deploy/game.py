@@ -207,10 +207,9 @@ class GameMonitor:
     """The deploy's own view of the game over Zenoh: liveliness, clock and service status."""
 
     def __init__(self, field: FieldModel = SIMSPARK_FIELD, hero_trace: str | Path | None = None,
-                 teams: dict[str, str] | None = None, keep_trace: bool = False) -> None:
-        """``hero_trace``: a file for the Hero trace (:class:`~deploy.evaluation.TracingEvaluator`),
-        which then also listens to the observers of ``teams`` (name -> side); ``keep_trace``: keep
-        the records in ``evaluator.records`` too."""
+                 teams: dict[str, str] | None = None) -> None:
+        """``hero_trace``: a file the Hero trace (:class:`~deploy.evaluation.TracingEvaluator`) is
+        streamed to, which then also listens to the observers of ``teams`` (name -> side)."""
         self.alive: set[str] = set()
         self.clock: GameClock | None = None
         self.status: dict[str, ServiceStatus] = {}
@@ -225,7 +224,7 @@ class GameMonitor:
                 self._trace_file = open(hero_trace, "w")
             except OSError as exc:
                 raise ConfigError(f"hero_trace: cannot write {hero_trace} ({exc.strerror or exc})") from None
-            self.evaluator = TracingEvaluator(field=field, sink=self._write_trace, keep=keep_trace)
+            self.evaluator = TracingEvaluator(field=field, sink=self._write_trace, keep=False)
             self.evaluator.team_sides = dict(teams or {})
         else:
             self.evaluator = GameEvaluator(field=field)
