@@ -254,8 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--host", help="run only this [[hosts]] entry's share of the game (the TOML's hosts)")
         p.add_argument("--hero-trace", metavar="FILE",
                        help="write the Hero trace (a JSON line per PlayOn cycle and side: the ball, every player, "
-                            "the acting Heroes, whom the team elected) to FILE, relative to the run directory; "
-                            "apollo3d bench hero --rescore FILE scores it again")
+                            "the acting Heroes, whom the team elected; and the agents' pose and ball estimates) to "
+                            "FILE, relative to the run directory; apollo3d bench hero --rescore FILE scores it again")
 
     p = sub.add_parser("game", help="a full game on the embedded server (or rcssservermj), with its report")
     game_args(p)

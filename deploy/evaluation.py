@@ -574,6 +574,17 @@ class TracingEvaluator(GameEvaluator):
     JSON-lines file, :func:`write_trace_line`); with ``keep`` they are also
     kept in :attr:`records` (``bench hero`` analyses them in memory). A trace
     is scored again with :func:`bench.hero.rescore`.
+
+    The sink also receives every agent's estimates as they arrive (batched,
+    a little after their cycles), so that a Hero that did something odd can
+    be checked against what it believed::
+
+        {"kind": "estimates", "team", "side", "unum", "what": "pose" | "ball",
+         "cycles": [...], "values": [[x, y, theta, confidence] | [x, y, vx, vy, seen], ...]}
+
+    in the AGENT's team frame (the right team's is the global one mirrored),
+    metres, radians, m/s. :func:`read_trace` returns the cycle records,
+    :func:`read_trace_estimates` these.
     """
 
     def __init__(self, hero_rule: HeroRule = HeroRule(), field: FieldModel = SIMSPARK_FIELD,
@@ -602,6 +613,13 @@ class TracingEvaluator(GameEvaluator):
         votes = [h for h in by_agent.values() if h]
         self.elected[side] = max(sorted(set(votes)), key=votes.count) if votes else None
         self.by_agent[side] = by_agent
+
+    def on_log(self, log: EstimateLog) -> None:
+        super().on_log(log)
+        if self.sink is not None and log.what in ("pose", "ball"):
+            self.sink({"kind": "estimates", "team": log.agent.team, "side": log.agent.side, "unum": log.agent.unum,
+                       "what": log.what, "cycles": list(log.cycles),
+                       "values": [[round(float(v), 4) for v in row] for row in log.values]})
 
     def on_truth(self, truth: GroundTruth) -> None:
         new_playon = truth.play_mode == "PlayOn" and truth.cycle not in self._truth
@@ -634,14 +652,14 @@ def write_trace_line(f, record: dict[str, Any]) -> None:
     f.write(json.dumps(record, separators=(",", ":")) + "\n")
 
 
-def read_trace(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """The records of a Hero trace (JSON lines, :class:`TracingEvaluator`).
+#: the keys of a trace's cycle records and of its estimate batches (TracingEvaluator)
+_RECORD_KEYS = frozenset({"cycle", "side", "ball", "ball_v", "players"})
+_ESTIMATE_KEYS = frozenset({"team", "side", "unum", "what", "cycles", "values"})
 
-    Raises ValueError naming the line for a line that is not a JSON object
-    with the record's keys. A last line without its newline that does not
-    parse is a write cut short (the game was killed) and is left out.
-    """
-    records = []
+
+def _trace_lines(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """Every line of a Hero trace, checked (:func:`read_trace`)."""
+    out = []
     with open(path) as f:
         lines = f.readlines()
     for n, line in enumerate(lines, 1):
@@ -653,7 +671,26 @@ def read_trace(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
             if n == len(lines) and not line.endswith("\n"):
                 break
             raise ValueError(f"{path}:{n}: not JSON ({exc})") from None
-        if not isinstance(r, dict) or not {"cycle", "side", "ball", "ball_v", "players"} <= r.keys():
+        if isinstance(r, dict) and r.get("kind") == "estimates":
+            if not _ESTIMATE_KEYS <= r.keys():
+                raise ValueError(f"{path}:{n}: an estimate batch needs {', '.join(sorted(_ESTIMATE_KEYS))}")
+        elif not isinstance(r, dict) or not _RECORD_KEYS <= r.keys():
             raise ValueError(f"{path}:{n}: not a Hero-trace record (needs cycle, side, ball, ball_v, players)")
-        records.append(r)
-    return records
+        out.append(r)
+    return out
+
+
+def read_trace(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """The cycle records of a Hero trace (JSON lines, :class:`TracingEvaluator`), in file order.
+
+    Raises ValueError naming the line for a line that is not a JSON object
+    with the record's (or an estimate batch's) keys. A last line without its
+    newline that does not parse is a write cut short (the game was killed)
+    and is left out.
+    """
+    return [r for r in _trace_lines(path) if r.get("kind") != "estimates"]
+
+
+def read_trace_estimates(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """The agents' estimate batches of a Hero trace (:class:`TracingEvaluator`), checked as :func:`read_trace`."""
+    return [r for r in _trace_lines(path) if r.get("kind") == "estimates"]

@@ -58,8 +58,9 @@ the same opponent as an earlier experiment.
 
 Every game also writes its Hero trace, ``<game dir>/hero-trace.jsonl``
 (:class:`deploy.evaluation.TracingEvaluator`: per PlayOn cycle and side the
-ball, every player, the acting Heroes and whom the team elected; about 3
-MB per 60 s game), named in its match as ``hero_trace``: a game that went
+ball, every player, the acting Heroes and whom the team elected, and every
+agent's pose and ball estimates; about 8 MB per 60 s 11-v-11 game), named
+in its match as ``hero_trace``: a game that went
 badly can be looked into afterwards (``apollo3d bench hero --rescore
 FILE``), and a revised Hero rule scored on the games already played.
 """

@@ -114,8 +114,9 @@ class GamePlan:
     #: run only this host's share of ``hosts`` (empty: every host's, here)
     host: str = ""
     #: write the Hero trace (one JSON line per PlayOn cycle and side: the ball, every player, the
-    #: acting Heroes and who the team elected; deploy.evaluation.TracingEvaluator) to this file,
-    #: relative to ``run_dir``; empty: none. ``bench hero --rescore`` scores it again.
+    #: acting Heroes and who the team elected; and the agents' estimate batches as they arrive;
+    #: deploy.evaluation.TracingEvaluator) to this file, relative to ``run_dir``; empty: none.
+    #: ``bench hero --rescore`` scores it again.
     hero_trace: str = ""
 
     def __post_init__(self) -> None:

@@ -324,6 +324,11 @@ def test_one_tiny_experiment_runs_end_to_end(tmp_path):
             <= 2 / hero["playon_cycles"]
     # voting's observer was heard: the trace says whom the team elected
     assert any(r["elected"] is not None for r in records if r["side"] == "left")
+    # and what every agent believed: pose and ball batches of all four agents
+    from deploy.evaluation import read_trace_estimates
+    batches = read_trace_estimates(trace)
+    assert {(b["side"], b["unum"], b["what"]) for b in batches} == {
+        (side, unum, what) for side in ("left", "right") for unum in (1, 2) for what in ("pose", "ball")}
 
 
 def test_the_first_to_the_ball_among_players_who_cannot_meet_it_soon_is_the_nearest_to_where_it_goes():

@@ -7,10 +7,10 @@ import json
 import pytest
 
 from bench.hero import rescore
-from deploy.evaluation import GameEvaluator, TracingEvaluator, read_trace
+from deploy.evaluation import GameEvaluator, TracingEvaluator, read_trace, read_trace_estimates
 from deploy.game import GameMonitor, GamePlan
 from shared.config import ConfigError
-from shared.schemas import AgentTruth, GroundTruth, TeamAgreement, encode
+from shared.schemas import AgentId, AgentTruth, EstimateLog, GroundTruth, TeamAgreement, encode
 
 
 def _truth(cycle: int, mode: str = "PlayOn") -> GroundTruth:
@@ -31,7 +31,13 @@ def test_the_monitor_writes_a_line_per_playon_cycle_and_side_with_the_team_s_ele
     assert mon.bad_payloads == 1
     mon._on_truth("", None, encode(_truth(3)))
     mon._on_truth("", None, encode(_truth(3)))  # the same cycle twice (a late resend): one line
+    # What the agents believed, as their batches arrive (team frame): kept beside the cycle records.
+    mon._on_eval("", None, encode(EstimateLog(AgentId("B", 2, "right"), "ball", [2, 3],
+                                              [(0.01, 0.0, 0.0, 0.0, 1.0), (0.0, 0.02, 0.0, 0.0, 0.0)])))
     mon.close()
+    (batch,) = read_trace_estimates(path)
+    assert (batch["team"], batch["side"], batch["unum"], batch["what"]) == ("B", "right", 2, "ball")
+    assert batch["cycles"] == [2, 3] and batch["values"][1] == [0.0, 0.02, 0.0, 0.0, 0.0]
     records = read_trace(path)
     assert [(r["cycle"], r["side"]) for r in records] == [(2, "left"), (2, "right"), (3, "left"), (3, "right")]
     left = [r for r in records if r["side"] == "left"]
@@ -69,6 +75,10 @@ def test_reading_a_trace_skips_a_line_cut_by_a_kill_and_names_a_garbled_one(tmp_
     other.write_text('{"cycle": 1}\n')
     with pytest.raises(ValueError, match="other.jsonl:1: not a Hero-trace record"):
         read_trace(other)
+    batch = tmp_path / "batch.jsonl"
+    batch.write_text(lines[0] + '\n{"kind": "estimates", "side": "left"}\n')
+    with pytest.raises(ValueError, match="batch.jsonl:2: an estimate batch needs"):
+        read_trace_estimates(batch)
 
 
 def test_a_trace_name_that_is_not_a_string_is_a_configuration_error():
