@@ -340,7 +340,7 @@ def decide_action(
         walk = (0.0, 0.0, walk[2])  # at the slot: only keep turning to the ball
     elif hold and role != Role.GOALIE:
         # The understudy: stand, turning to face the ball.
-        walk = (0.0, 0.0, max(-b.max_turn, min(b.max_turn, b.turn_gain * wrap_angle(face - pose.theta))))
+        walk = walk_to(pose, pose.x, pose.y, face, b)
     if role != Role.GOALIE:
         walk = keep_off_ball(pose, walk, ball, (ball_est.vx, ball_est.vy), p)
     return Action(agent, cycle, walk=limit_closing(pose, walk, robots, p), head=head)
