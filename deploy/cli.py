@@ -26,6 +26,7 @@ BENCHES = {
     "localization": "bench.localization",
     "tracking": "bench.tracking",
     "hero": "bench.hero",
+    "hero_replay": "bench.hero_replay",
     "shootout": "bench.shootout",
 }
 
