@@ -1,7 +1,7 @@
 """Replay the Hero's decision offline from a Hero trace: what did the elected Hero believe, and what would it do?
 
     apollo3d bench hero_replay TRACE --side left [--cycles 1171-1210] [--unum 7]
-                               [--min-run-s 0.6] [--tactic KEY=VALUE ...]
+                               [--min-run-s 0.6] [--tactic KEY=VALUE ...] [--scan]
 
 A game's Hero trace (``apollo3d game --hero-trace``, every experiment game's
 ``hero-trace.jsonl``; :class:`deploy.evaluation.TracingEvaluator`) holds, per
@@ -25,6 +25,13 @@ checkout's defaults, so a proposed fix can be tried on recorded situations
 before a game is spent on it; the game itself, with the opponents answering,
 is the only test of the fix.
 
+``--scan`` replays instead every cycle in which the side has a Hero to
+replay (the elected one; without a vote, the standing player nearest the
+ball), no-Hero or not, and scores the cycle as the game's figure does:
+whether exactly that player acts as Hero, walking as it did, as replayed
+with the defaults and as replayed with ``--tactic``. A fix that wins back
+the no-Hero runs but costs elsewhere shows here as ``lost`` cycles.
+
 Printed (JSON, last line of stdout)::
 
     {"trace", "side", "tactic": {...},
@@ -35,6 +42,13 @@ Printed (JSON, last line of stdout)::
                "acts_variant": the same with --tactic (null without),
                "rows": [[cycle, ball_distance_m, [true vx, vy], [replayed vx, vy], [variant vx, vy] | null], ...]}],
      "acts_replayed", "acts_variant": over every replayed cycle}
+
+and with ``--scan``::
+
+    {"trace", "side", "tactic": {...},
+     "scan": {"cycles": replayed, "skipped",
+              "single_as_played", "single_replayed", "single_variant": shares of the replayed cycles,
+              "gained": [cycles single with the variant, not with the defaults], "lost": [the reverse]}}
 
 Velocities are global-frame m/s. A cycle whose agent has no pose or ball
 estimate at or up to ``ESTIMATE_SLACK_CYCLES`` before it is skipped (and
@@ -157,14 +171,19 @@ def replay_velocity(s: Situation, field: FieldModel, params: TacticsParams) -> t
     return _to_team(s.agent.side, c * vx - sn * vy, sn * vx + c * vy)  # team -> global: the same mirror
 
 
+def _walking(truth: GroundTruth, side: str, unum: int, velocity: tuple[float, float] | None) -> GroundTruth:
+    """``truth`` with ``unum`` of ``side`` walking at the global ``velocity`` (m/s; None: ``truth`` as it is)."""
+    if velocity is None:
+        return truth
+    agents = [dataclasses.replace(a, vx=velocity[0], vy=velocity[1]) if a.side == side and a.unum == unum
+              else a for a in truth.agents]
+    return dataclasses.replace(truth, agents=agents)
+
+
 def acts_at(truth: GroundTruth, side: str, unum: int, velocity: tuple[float, float] | None,
             rule: HeroRule = HeroRule()) -> bool:
     """Whether ``unum`` of ``side`` acts as Hero by ``rule`` in ``truth``, walking at ``velocity`` (None: as it did)."""
-    if velocity is not None:
-        agents = [dataclasses.replace(a, vx=velocity[0], vy=velocity[1]) if a.side == side and a.unum == unum
-                  else a for a in truth.agents]
-        truth = dataclasses.replace(truth, agents=agents)
-    return unum in acting_heroes(truth, side, rule)
+    return unum in acting_heroes(_walking(truth, side, unum, velocity), side, rule)
 
 
 def no_hero_runs(index: TraceIndex, side: str, min_cycles: int) -> list[tuple[int, int, str]]:
@@ -232,6 +251,40 @@ def replay_run(index: TraceIndex, side: str, first: int, last: int, unum: int | 
             "skipped": skipped, "rows": rows, "_n": (len(acts_rep), sum(acts_rep), sum(acts_var))}
 
 
+def single_at(truth: GroundTruth, side: str, unum: int, velocity: tuple[float, float] | None,
+              rule: HeroRule = HeroRule()) -> bool:
+    """Whether ``unum`` is ``side``'s one acting Hero in ``truth``, walking at ``velocity`` (None: as it did)."""
+    return acting_heroes(_walking(truth, side, unum, velocity), side, rule) == [unum]
+
+
+def scan(index: TraceIndex, side: str, field: FieldModel, params: TacticsParams,
+         variant: TacticsParams | None) -> dict[str, Any]:
+    """Every cycle of ``side`` with a Hero replayed and scored as one acting Hero (module docstring, ``--scan``)."""
+    played, replayed, varied, gained, lost = [], [], [], [], []
+    skipped = 0
+    for c in sorted(index.by_cycle):
+        if side not in index.by_cycle[c]:
+            continue
+        unum = hero_of(index, side, c)
+        s = index.situation(side, unum, c) if unum is not None else None
+        if s is None:
+            skipped += 1
+            continue
+        played.append(single_at(s.truth, side, unum, None))
+        replayed.append(single_at(s.truth, side, unum, replay_velocity(s, field, params)))
+        if variant is not None:
+            varied.append(single_at(s.truth, side, unum, replay_velocity(s, field, variant)))
+            if varied[-1] != replayed[-1]:
+                (gained if varied[-1] else lost).append(c)
+
+    def share(xs: list[bool]) -> float | None:
+        return round(sum(xs) / len(xs), 4) if xs else None
+
+    return {"cycles": len(played), "skipped": skipped, "single_as_played": share(played),
+            "single_replayed": share(replayed), "single_variant": share(varied) if variant is not None else None,
+            "gained": gained, "lost": lost}
+
+
 def _cycles(text: str) -> tuple[int, int]:
     try:
         a, _, b = text.partition("-")
@@ -253,6 +306,8 @@ def run(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--min-run-s", type=float, default=0.6, help="the shortest no-Hero run replayed (default 0.6 s)")
     p.add_argument("--tactic", action="append", default=[], metavar="KEY=VALUE",
                    help="replay also with this tactic parameter changed (TacticsParams), e.g. hero.pass_by_radius_m=0")
+    p.add_argument("--scan", action="store_true",
+                   help="replay every cycle with a Hero and score it as one acting Hero (module docstring)")
     p.add_argument("--rows", action="store_true", help="print every cycle's row (default: the runs' figures only)")
     p.add_argument("--json", action="store_true", help="accepted for symmetry with the other benches")
     args = p.parse_args(list(argv) if argv is not None else None)
@@ -266,11 +321,15 @@ def run(argv: Sequence[str] | None = None) -> None:
         index = TraceIndex(read_trace(args.trace), read_trace_estimates(args.trace))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise SystemExit(f"bench hero_replay {args.trace}: not a readable trace ({exc})") from None
+    params = TacticsParams()
+    if args.scan:
+        print(json.dumps({"trace": args.trace, "side": args.side, "tactic": tactic_overrides(args.tactic),
+                          "scan": scan(index, args.side, SIMSPARK_FIELD, params, variant)}))
+        return
     if args.cycles is not None:
         spans = [(args.cycles[0], args.cycles[1])]
     else:
         spans = [(a, b) for a, b, _ in no_hero_runs(index, args.side, max(1, round(args.min_run_s / CYCLE_S)))]
-    params = TacticsParams()
     runs, n, n_rep, n_var = [], 0, 0, 0
     for first, last in spans:
         if first not in index.by_cycle or args.side not in index.by_cycle[first]:

@@ -84,3 +84,18 @@ def test_missing_estimates_are_skipped_and_a_bad_trace_or_cycle_is_a_clear_error
         hero_replay.run([str(bad), "--side", "left"])
     with pytest.raises(SystemExit):
         hero_replay.run([str(trace), "--side", "left", "--cycles", "9-3"])
+
+
+def test_scan_scores_every_cycle_with_a_hero_as_one_acting_hero_and_names_the_cycles_a_variant_changes(
+        tmp_path, capsys):
+    trace = tmp_path / "t.jsonl"
+    _write_trace(trace, "right")
+    out = _run(capsys, str(trace), "--side", "right", "--scan", "--tactic", "behaviour.max_speed=0.1")
+    scan = out["scan"]
+    assert scan["cycles"] == LAST - FIRST + 1 and scan["skipped"] == 0
+    # As played it stood still: no Hero; replayed it walks at the ball: the one Hero; at 0.1 m/s it is too slow.
+    assert scan["single_as_played"] == 0.0 and scan["single_replayed"] == 1.0 and scan["single_variant"] == 0.0
+    assert scan["lost"] == list(range(FIRST, LAST + 1)) and scan["gained"] == []
+    assert "runs" not in out
+    plain = _run(capsys, str(trace), "--side", "right", "--scan")["scan"]
+    assert plain["single_variant"] is None and plain["gained"] == plain["lost"] == []
