@@ -28,8 +28,8 @@ is the only test of the fix.
 ``--scan`` replays instead every cycle in which the side has a Hero to
 replay (the elected one; without a vote, the standing player nearest the
 ball), no-Hero or not, and scores the cycle as the game's figure does:
-whether exactly that player acts as Hero, walking as it did, as replayed
-with the defaults and as replayed with ``--tactic``. A fix that wins back
+whether the side has exactly one acting Hero, that player walking as it
+did, as replayed with the defaults and as replayed with ``--tactic``. A fix that wins back
 the no-Hero runs but costs elsewhere shows here as ``lost`` cycles.
 
 Printed (JSON, last line of stdout)::
@@ -252,28 +252,41 @@ def replay_run(index: TraceIndex, side: str, first: int, last: int, unum: int | 
 
 
 def single_at(truth: GroundTruth, side: str, unum: int, velocity: tuple[float, float] | None,
-              rule: HeroRule = HeroRule()) -> bool:
-    """Whether ``unum`` is ``side``'s one acting Hero in ``truth``, walking at ``velocity`` (None: as it did)."""
-    return acting_heroes(_walking(truth, side, unum, velocity), side, rule) == [unum]
+              rule: HeroRule = HeroRule(), recent_touch: frozenset[int] = frozenset()) -> bool:
+    """Whether ``side`` has exactly one acting Hero in ``truth``, ``unum`` walking at ``velocity`` (None: as it did).
+
+    ``recent_touch``: as :func:`deploy.evaluation.acting_heroes` (the kickers held by their kick).
+    """
+    return len(acting_heroes(_walking(truth, side, unum, velocity), side, rule, recent_touch)) == 1
 
 
 def scan(index: TraceIndex, side: str, field: FieldModel, params: TacticsParams,
-         variant: TacticsParams | None) -> dict[str, Any]:
-    """Every cycle of ``side`` with a Hero replayed and scored as one acting Hero (module docstring, ``--scan``)."""
+         variant: TacticsParams | None, rule: HeroRule = HeroRule()) -> dict[str, Any]:
+    """Every cycle of ``side`` with a Hero replayed and scored as the game's one-Hero figure (``--scan``).
+
+    The cycles in order, so the kickers held by their kick are known as the
+    game's evaluator knows them (:class:`deploy.evaluation.GameEvaluator`).
+    """
     played, replayed, varied, gained, lost = [], [], [], [], []
     skipped = 0
+    last_touch: dict[int, int] = {}
     for c in sorted(index.by_cycle):
         if side not in index.by_cycle[c]:
             continue
+        truth = index.truth(c)
+        for a in truth.agents:
+            if a.side == side and not a.fallen and math.hypot(a.x - truth.ball[0], a.y - truth.ball[1]) <= rule.contact_m:
+                last_touch[a.unum] = c
+        touch = frozenset(u for u, t in last_touch.items() if c - t <= rule.kick_hold_s / CYCLE_S)
         unum = hero_of(index, side, c)
         s = index.situation(side, unum, c) if unum is not None else None
         if s is None:
             skipped += 1
             continue
-        played.append(single_at(s.truth, side, unum, None))
-        replayed.append(single_at(s.truth, side, unum, replay_velocity(s, field, params)))
+        played.append(single_at(truth, side, unum, None, rule, touch))
+        replayed.append(single_at(truth, side, unum, replay_velocity(s, field, params), rule, touch))
         if variant is not None:
-            varied.append(single_at(s.truth, side, unum, replay_velocity(s, field, variant)))
+            varied.append(single_at(truth, side, unum, replay_velocity(s, field, variant), rule, touch))
             if varied[-1] != replayed[-1]:
                 (gained if varied[-1] else lost).append(c)
 
