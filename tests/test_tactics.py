@@ -450,6 +450,35 @@ def test_walking_at_a_robot_close_by_slows_to_a_safe_closing_speed_and_keeps_the
     assert np.allclose(limit_closing(p, away, [robot], P), away)
 
 
+def test_keeping_the_direction_near_a_robot_slows_the_whole_walk_instead_of_turning_it_aside():
+    me = agent()
+    p = pose(me, 0.0, 0.0, 0.0)
+    robot = (0.4, 0.4)  # 45 degrees left of the walk, 0.57 m away
+    walk = (0.7, 0.0, 0.2)
+    allowed = P.contact_floor_mps + P.contact_gain_per_s * (math.hypot(0.4, 0.4) - P.contact_body_m)
+    cut = field_velocity(p, limit_closing(p, walk, [robot], P))
+    slowed = limit_closing(p, walk, [robot], P, keep_direction=True)
+    v = field_velocity(p, slowed)
+    n = np.array([1.0, 1.0]) / math.sqrt(2.0)
+    assert float(cut @ n) == pytest.approx(allowed) and float(v @ n) == pytest.approx(allowed)
+    assert cut[1] < -0.1  # cut: it slides off to the right, away from where it was going
+    assert v[1] == pytest.approx(0.0, abs=1e-12) and v[0] == pytest.approx(allowed * math.sqrt(2.0))
+    assert slowed[2] == 0.2
+    with pytest.raises(ValueError, match="hero_contact_slows"):
+        TacticsParams(hero_contact_slows=1)
+
+
+def test_keep_right_steps_aside_for_a_robot_standing_or_coming_but_not_for_one_going_the_same_way():
+    from services.coordinator.hero_behaviour import keep_right
+    start, waypoint, robot = (0.0, 0.0), (2.0, 0.0), [(0.4, 0.05)]
+    assert keep_right(start, waypoint, robot, 0.5, 0.4) == pytest.approx((2.0, -0.4))  # no velocities: always
+    for v, steps in (((0.0, 0.0), True), ((-0.5, 0.0), True), ((0.5, 0.1), False), ((0.05, 0.6), True)):
+        moved = keep_right(start, waypoint, robot, 0.5, 0.4, [v], max_along_mps=0.2)
+        assert (moved != waypoint) == steps, v
+    # a velocity list that does not match the robots is not used
+    assert keep_right(start, waypoint, robot, 0.5, 0.4, [], max_along_mps=0.2) == pytest.approx((2.0, -0.4))
+
+
 def test_the_hero_and_a_formation_player_slow_down_next_to_an_opponent():
     me = agent(5)
     opponent = PlayerEstimate("Opp", 3, False, 0.55, 0.0)

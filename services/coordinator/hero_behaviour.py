@@ -45,7 +45,10 @@ against each other for 36 s (contact avoidance lets neither close). So a
 robot within ``pass_by_radius_m`` of the walk's first ``pass_by_radius_m``
 ahead moves the waypoint ``pass_by_offset_m`` to the walker's right
 (:func:`keep_right`): two robots meeting head-on both keep right, so they
-pass each other whatever their frames, like traffic.
+pass each other whatever their frames, like traffic. A robot walking our
+way faster than ``pass_by_max_along_mps`` is left out: in traced games the
+Hero stepped aside for an opponent going for the same ball, 0.35-0.45 m
+off, and so walked off the ball for up to 0.8 s.
 
 Dribble instead of kicking when an opponent stands in the kick's lane
 (within ``kick_lane_half_width_m`` of its first ``kick_lane_length_m``) and
@@ -187,6 +190,8 @@ class HeroParams:
     #: a robot this near the walk's path ahead (m) makes the Hero keep right by pass_by_offset_m (0: off)
     pass_by_radius_m: float = 0.5
     pass_by_offset_m: float = 0.4
+    #: a robot walking along the Hero's way faster than this (m/s) is not one to keep right of (10: every robot)
+    pass_by_max_along_mps: float = 0.15
     #: the pass (module docstring): receive-point distance range (m; pass_max_m = 0: no passes)
     pass_min_m: float = 1.5
     pass_max_m: float = 5.0
@@ -383,14 +388,19 @@ def around_ball(
 
 def keep_right(
     start: tuple[float, float], waypoint: tuple[float, float], robots: Sequence[tuple[float, float]],
-    radius_m: float, offset_m: float,
+    radius_m: float, offset_m: float, velocities: Sequence[tuple[float, float]] | None = None,
+    max_along_mps: float = math.inf,
 ) -> tuple[float, float]:
     """``waypoint`` moved ``offset_m`` to the right of the way from ``start`` when a robot stands in the way.
 
     In the way: within ``radius_m`` of the segment's first ``radius_m``
     beyond ``start`` plus the robot's own ``radius_m`` (team frame, metres),
-    and ahead of ``start``. The right is the right of the travel direction,
-    so two walkers meeting head-on move to opposite sides and pass.
+    ahead of ``start``, and -- with ``velocities`` (m/s, one per robot) --
+    not walking along the way faster than ``max_along_mps``: a robot going
+    our way (an opponent going for the same ball) moves out of it by
+    itself, and stepping aside for it only turns the walk off the ball. The
+    right is the right of the travel direction, so two walkers meeting
+    head-on move to opposite sides and pass.
     """
     d = np.asarray(waypoint, dtype=float) - np.asarray(start, dtype=float)
     length = float(np.hypot(*d))
@@ -400,7 +410,10 @@ def keep_right(
     rel = np.asarray(robots, dtype=float).reshape(-1, 2) - np.asarray(start, dtype=float)
     along = rel @ u
     across = rel[:, 0] * u[1] - rel[:, 1] * u[0]
-    if not np.any((along > 0.0) & (along < min(length, radius_m) + radius_m) & (np.abs(across) < radius_m)):
+    in_way = (along > 0.0) & (along < min(length, radius_m) + radius_m) & (np.abs(across) < radius_m)
+    if velocities is not None and len(velocities) == len(rel):
+        in_way &= np.asarray(velocities, dtype=float).reshape(-1, 2) @ u <= max_along_mps
+    if not np.any(in_way):
         return waypoint
     right = np.array([u[1], -u[0]])
     return (float(waypoint[0] + offset_m * right[0]), float(waypoint[1] + offset_m * right[1]))
@@ -486,10 +499,13 @@ def hero_action(
     p: HeroParams | None = None,
     b: BehaviourParams | None = None,
     teammates: Sequence[tuple[float, float]] = (),
+    opponent_velocities: Sequence[tuple[float, float]] | None = None,
+    teammate_velocities: Sequence[tuple[float, float]] | None = None,
 ) -> Action:
     """The Hero's action this cycle (module docstring); ``ball`` and ``ball_velocity`` from the tracker.
 
-    ``teammates``: the field players it may pass to (team frame, m; the own goalie left out).
+    ``teammates``: the field players it may pass to (team frame, m; the own goalie left out);
+    ``opponent_velocities``, ``teammate_velocities``: theirs (m/s, the same order; None: unknown).
     """
     p = p or HeroParams()
     b = b or BehaviourParams()
@@ -564,6 +580,9 @@ def hero_action(
         wx, wy = bx - p.approach_behind_m * ux, by - p.approach_behind_m * uy
         if math.hypot(wx - pose.x, wy - pose.y) < 1.0:
             return Action(agent, cycle, walk=_close_in(pose, wx, wy, aim, b, p.approach_gain_per_s), head=head)
+    velocities = None
+    if opponent_velocities is not None and teammate_velocities is not None:
+        velocities = list(opponent_velocities) + list(teammate_velocities)
     wx, wy = keep_right((pose.x, pose.y), (wx, wy), list(opponents) + list(teammates), p.pass_by_radius_m,
-                        p.pass_by_offset_m)
+                        p.pass_by_offset_m, velocities, p.pass_by_max_along_mps)
     return Action(agent, cycle, walk=walk_to(pose, wx, wy, aim, b), head=head)

@@ -21,7 +21,10 @@
 Every walk, the Hero's and the others', closes on a robot within
 ``contact_avoid_m`` no faster than :func:`limit_closing` allows: the server
 topples players that meet fast, and a fallen Hero next to the ball leaves
-the team without one for the 2 s it takes to get up.
+the team without one for the 2 s it takes to get up. Other players lose
+only the component toward the robot (they slide round it); the Hero's
+walk slows as a whole (``hero_contact_slows``), so it keeps heading for
+the ball instead of being turned aside by an opponent contesting it.
 
 Before kick-off and after a goal the skeleton's beam logic runs unchanged.
 
@@ -141,6 +144,9 @@ class TacticsParams:
     contact_body_m: float = 0.35
     contact_floor_mps: float = 0.16
     contact_gain_per_s: float = 0.8
+    #: the Hero's walk near a robot slows as a whole (keeps heading for the ball) instead of losing only
+    #: its component toward the robot (which turns it aside)
+    hero_contact_slows: bool = True
     #: a formation player this near the ball (or its rest point) never walks toward it (:func:`keep_off_ball`)
     keep_off_ball_m: float = 2.6
     #: voting: a field player whose own vote names itself while the team elects another holds still,
@@ -156,6 +162,8 @@ class TacticsParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
+        if not isinstance(self.hero_contact_slows, bool):
+            raise ValueError(f"hero_contact_slows must be a bool, got {self.hero_contact_slows!r}")
         if self.cycle_s <= 0.0 or self.delivery_cycles < 0:
             raise ValueError("cycle_s must be > 0 and delivery_cycles >= 0")
 
@@ -191,15 +199,21 @@ def _scan(t: float, p: BehaviourParams) -> tuple[float, float]:
 
 
 def _cap_closing(
-    pose: Pose, walk: tuple[float, float, float], caps: Sequence[tuple[float, float, float]]
+    pose: Pose, walk: tuple[float, float, float], caps: Sequence[tuple[float, float, float]],
+    keep_direction: bool = False,
 ) -> tuple[float, float, float]:
     """``walk`` (body frame) with its team-frame component toward each point ``(x, y, allowed m/s)`` cut to
-    ``allowed``, in the order given; the component across each line and the turn are kept."""
+    ``allowed``, in the order given; the component across each line and the turn are kept.
+
+    ``keep_direction``: instead, the whole walk is slowed (its direction and the turn kept) until no
+    component toward a point exceeds its ``allowed`` (> 0; a point that allows 0 still cuts its component).
+    """
     vx, vy, omega = walk
     if not caps or (vx == 0.0 and vy == 0.0):
         return walk
     c, s = math.cos(pose.theta), math.sin(pose.theta)
     wx, wy = c * vx - s * vy, s * vx + c * vy  # the walk in the team frame
+    scale = 1.0
     for tx, ty, allowed in caps:
         d = math.hypot(tx - pose.x, ty - pose.y)
         if d < 1e-6:
@@ -207,13 +221,18 @@ def _cap_closing(
         nx, ny = (tx - pose.x) / d, (ty - pose.y) / d
         closing = wx * nx + wy * ny
         if closing > allowed:
+            if keep_direction and allowed > 0.0:
+                scale = min(scale, allowed / closing)
+                continue
             wx -= (closing - allowed) * nx
             wy -= (closing - allowed) * ny
+    wx, wy = scale * wx, scale * wy
     return (c * wx + s * wy, -s * wx + c * wy, omega)
 
 
 def limit_closing(
-    pose: Pose, walk: tuple[float, float, float], robots: Sequence[tuple[float, float]], p: TacticsParams
+    pose: Pose, walk: tuple[float, float, float], robots: Sequence[tuple[float, float]], p: TacticsParams,
+    keep_direction: bool = False,
 ) -> tuple[float, float, float]:
     """``walk`` (body frame vx, vy m/s, omega rad/s) with its speed toward each near robot capped.
 
@@ -224,13 +243,14 @@ def limit_closing(
     first, team-frame positions) the walk's component toward it is cut to
     ``min(max_speed, contact_floor_mps + contact_gain_per_s * max(d -
     contact_body_m, 0))``; the component across it (walking round) and the
-    turn are kept.
+    turn are kept. ``keep_direction`` (the Hero with ``hero_contact_slows``):
+    the whole walk slows instead, so it still heads where it was going.
     """
     near = sorted((math.hypot(rx - pose.x, ry - pose.y), rx, ry) for rx, ry in robots)
     caps = [(rx, ry, min(p.behaviour.max_speed, p.contact_floor_mps + p.contact_gain_per_s
                          * max(d - p.contact_body_m, 0.0)))
             for d, rx, ry in near if d < p.contact_avoid_m]
-    return _cap_closing(pose, walk, caps)
+    return _cap_closing(pose, walk, caps, keep_direction)
 
 
 def keep_off_ball(
@@ -313,13 +333,17 @@ def decide_action(
     robots = [(pl.x, pl.y) for pl in others]
 
     if role == Role.HERO:
-        opponents = [(pl.x, pl.y) for pl in others if not pl.teammate]
-        mates = [(pl.x, pl.y) for pl in others if pl.teammate and pl.unum != GOALIE_UNUM]
+        theirs = [pl for pl in others if not pl.teammate]
+        ours = [pl for pl in others if pl.teammate and pl.unum != GOALIE_UNUM]
         opp_set_piece = _opponent_set_piece(percept.play_mode, agent.side)
-        action = hero_action(agent, cycle, field, pose, ball, (ball_est.vx, ball_est.vy), opponents,
-                             opp_set_piece, p.hero, b, teammates=mates)
+        action = hero_action(agent, cycle, field, pose, ball, (ball_est.vx, ball_est.vy),
+                             [(pl.x, pl.y) for pl in theirs], opp_set_piece, p.hero, b,
+                             teammates=[(pl.x, pl.y) for pl in ours],
+                             opponent_velocities=[(pl.vx, pl.vy) for pl in theirs],
+                             teammate_velocities=[(pl.vx, pl.vy) for pl in ours])
         if action.walk is not None and action.kick is None:
-            action = dataclasses.replace(action, walk=limit_closing(pose, action.walk, robots, p))
+            action = dataclasses.replace(action, walk=limit_closing(pose, action.walk, robots, p,
+                                                                    keep_direction=p.hero_contact_slows))
         return action
 
     face = math.atan2(ball[1] - pose.y, ball[0] - pose.x)
