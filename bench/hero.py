@@ -31,7 +31,16 @@ Printed (JSON, last line of stdout), per side:
     for the zero-Hero cycles, the median distance (m), speed (m/s) and
     cosine between velocity and the direction to the ball of the standing
     player nearest the ball; for the multi-Hero cycles the median distance
-    of the second Hero.
+    of the second Hero. ``zero_hero_elected``: in the zero-Hero cycles,
+    what the Hero the team had elected (the trace's ``elected``) did, as
+    shares of those ``cycles``: ``closing`` (standing and walking at the
+    ball as rule 3 tests it, :func:`deploy.evaluation.closing_on_ball`, yet
+    uncounted: farther than ``approach_m`` and neither the nearest nor the
+    first to the ball -- for instance a defender going for a ball that has
+    just rolled past a teammate, who would have to walk round it), ``still``,
+    ``elsewhere`` (walking, not at the ball), ``fallen``, ``none`` (no vote,
+    or no Hero elected). The first is the rule's blind spot, the others the
+    behaviour's.
 ``first_to_ball``
     ``fraction``: the share of the side's PlayOn cycles in which the field
     player that can first be where the ball is (standing, not the goalie,
@@ -89,7 +98,8 @@ import numpy as np
 import deploy.game as game
 from deploy.cli import tactic_overrides
 from deploy.evaluation import (
-    KICK_RISE_MPS, HeroRule, TracingEvaluator, first_to_meet, kicker_side, meeting_times, read_trace,
+    KICK_RISE_MPS, HeroRule, TracingEvaluator, closing_on_ball, first_to_meet, kicker_side, meeting_times,
+    read_trace,
 )
 from shared import ball_roll
 from shared.schemas import AgentTruth, GroundTruth
@@ -124,6 +134,25 @@ def _nearest_stats(records: list[dict[str, Any]]) -> dict[str, Any]:
         c.append(((bx - p[1]) * p[3] + (by - p[2]) * p[4]) / (dist * speed) if dist * speed > 1e-9 else 0.0)
     med = lambda xs: round(float(np.median(xs)), 3) if xs else None  # noqa: E731
     return {"distance_m": med(d), "speed_mps": med(v), "cos_to_ball": med(c), "cycles": len(d)}
+
+
+def _elected_stats(records: list[dict[str, Any]], side: str, rule: HeroRule = HeroRule()) -> dict[str, Any]:
+    """What the elected Hero did in the zero-Hero records (module docstring, ``nearest.zero_hero_elected``)."""
+    counts = {"closing": 0, "still": 0, "elsewhere": 0, "fallen": 0, "none": 0}
+    for r in records:
+        p = next((p for p in r["players"] if p[0] == r.get("elected")), None)
+        if p is None:
+            counts["none"] += 1
+        elif p[5]:
+            counts["fallen"] += 1
+        elif math.hypot(p[3], p[4]) <= rule.min_speed_mps:
+            counts["still"] += 1
+        else:
+            xy, v = np.array([p[1:3]], dtype=float), np.array([p[3:5]], dtype=float)
+            ball, ball_v = np.array(r["ball"], dtype=float), np.array(r["ball_v"], dtype=float)
+            counts["closing" if closing_on_ball(xy, v, ball, ball_v, side, rule)[0] else "elsewhere"] += 1
+    n = len(records)
+    return {"cycles": n, **{k: round(c / n, 4) if n else None for k, c in counts.items()}}
 
 
 def _runs(records: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
@@ -183,6 +212,7 @@ def analyse(records: list[dict[str, Any]], side: str, rule: HeroRule = HeroRule(
         "runs": _runs(mine),
         "nearest": {
             "zero_hero": _nearest_stats(zero),
+            "zero_hero_elected": _elected_stats(zero, side, rule),
             "multi_hero_second_distance_m": round(float(np.median(second)), 3) if second else None,
         },
         "first_to_ball": _first_to_ball(mine, rule),

@@ -210,6 +210,25 @@ def _closing(xy: np.ndarray, v: np.ndarray, target: np.ndarray, rule: HeroRule) 
     return (speed > rule.min_speed_mps) & (cos > rule.min_cos)
 
 
+def closing_on_ball(xy: np.ndarray, v: np.ndarray, ball: np.ndarray, ball_v: np.ndarray, side: str,
+                    rule: HeroRule = HeroRule(), met: np.ndarray | None = None) -> np.ndarray:
+    """(n,) bool: which players at ``xy`` (n, 2), walking at ``v`` (n, 2), close on the ball (rule 3's test).
+
+    Global frame, metres and m/s: faster than ``min_speed_mps`` and heading
+    within ``acos(min_cos)`` of the ball, of the approach point
+    ``approach_point_m`` behind it on the line from ``side``'s opponent goal
+    (left attacks +x), of where it will stop, or of where each player meets
+    it (``met`` (n, 2), :func:`meeting_points` when not given).
+    """
+    goal = np.array([1.0 if side == "left" else -1.0, 0.0]) * 1e3  # far along the attack: the direction only
+    u = (goal - ball) / np.hypot(*(goal - ball))
+    rest = ball + ball_v / rule.ball_decay_per_s
+    if met is None:
+        met = meeting_points(xy, ball, ball_v, rule)
+    return (_closing(xy, v, ball, rule) | _closing(xy, v, ball - rule.approach_point_m * u, rule)
+            | _closing(xy, v, rest, rule) | _closing(xy, v, met, rule))
+
+
 def acting_heroes(
     truth: GroundTruth, side: str, rule: HeroRule = HeroRule(), recent_touch: frozenset[int] = frozenset()
 ) -> list[int]:
@@ -227,15 +246,10 @@ def acting_heroes(
     ball = np.array(truth.ball[:2], dtype=float)
     dist = np.hypot(ball[0] - xy[:, 0], ball[1] - xy[:, 1])
     speed = np.hypot(v[:, 0], v[:, 1])
-    # The approach point: behind the ball on the line from the opponent goal's centre (left attacks +x).
-    goal = np.array([1.0 if side == "left" else -1.0, 0.0]) * 1e3  # far along the attack: the direction only
-    u = (goal - ball) / np.hypot(*(goal - ball))
     ball_v = np.array(truth.ball_velocity[:2], dtype=float)
-    rest = ball + ball_v / rule.ball_decay_per_s
     t_meet = meeting_times(xy, ball, ball_v, rule)
     met = ball_roll.rolled(ball, ball_v, t_meet, rule.ball_decay_per_s)
-    closing = (_closing(xy, v, ball, rule) | _closing(xy, v, ball - rule.approach_point_m * u, rule)
-               | _closing(xy, v, rest, rule) | _closing(xy, v, met, rule))
+    closing = closing_on_ball(xy, v, ball, ball_v, side, rule, met)
     standing = ~fallen
     touched = np.isin(unums, list(recent_touch))
     kicking = standing & touched & (speed <= rule.min_speed_mps) & (dist > rule.contact_m)

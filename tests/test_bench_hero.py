@@ -139,3 +139,22 @@ def test_rescoring_a_file_that_is_no_trace_says_so(tmp_path):
     for path in (bad, tmp_path / "missing.jsonl"):
         with pytest.raises(SystemExit, match="not a readable trace"):
             run(["--rescore", str(path)])
+
+
+def test_zero_hero_elected_says_what_the_elected_hero_did_when_nobody_counted():
+    from bench.hero import analyse
+    # The ball has rolled past the midfielder (7, 1 m from it, walking back to its slot); the defender the team
+    # elected (4, 4 m away) walks at where the ball will stop: no acting Hero by the rule, the elected one closing.
+    def rec(cycle, elected, v4, fallen4=False):
+        r = _record(cycle, "left", (-3.0, 0.0), (-2.0, 0.0), [])
+        r.update(reason="none:not_facing", elected=elected,
+                 players=[[7, -3.0, 1.0, 0.3, 0.3, False], [4, -7.0, 0.0, *v4, fallen4]])
+        return r
+    records = [rec(1, 4, (0.5, 0.0)), rec(2, 4, (0.5, 0.0)), rec(3, 4, (0.0, 0.05)), rec(4, 4, (0.0, -0.5)),
+               rec(5, 4, (0.0, 0.0), fallen4=True), rec(6, None, (0.5, 0.0)), rec(7, 9, (0.5, 0.0))]
+    fig = analyse(records, "left")["nearest"]["zero_hero_elected"]
+    assert fig == {"cycles": 7, "closing": round(2 / 7, 4), "still": round(1 / 7, 4),
+                   "elsewhere": round(1 / 7, 4), "fallen": round(1 / 7, 4), "none": round(2 / 7, 4)}
+    # Single cycles are not counted; without any zero-Hero cycle there are no shares.
+    assert analyse([dict(records[0], reason="single", heroes=[4])], "left")["nearest"]["zero_hero_elected"] == {
+        "cycles": 0, "closing": None, "still": None, "elsewhere": None, "fallen": None, "none": None}
