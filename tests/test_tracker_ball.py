@@ -291,3 +291,29 @@ def test_kalman_beats_finite_difference_on_velocity():
         est = run_filter(tracker, truth, np.random.default_rng(5))
         errors[name] = np.sqrt(np.mean(np.sum((est[30:, 2:] - truth[30:, 2:]) ** 2, axis=1)))
     assert errors["kf"] < 0.5 * errors["fd"]
+
+
+def test_a_consistent_report_corrects_each_axis_by_its_own_innovation():
+    # A track started by a teammate's report at (2.95, 0.23), nobody seeing the ball; 4 cycles later the next
+    # report says (2.953, 0.245). The fused estimate lies between the two on both axes, with no velocity to
+    # speak of (a flat z against filterpy's H x once corrected y by x - y: y = 1.9 m and vy = 6 m/s here, as
+    # in a traced game).
+    tracker = BallTracker()
+    assert tracker.update_report(2.95, 0.23, age_s=0.02, sd_m=0.2)
+    tracker.predict(4)
+    assert tracker.update_report(2.953, 0.245, age_s=0.02, sd_m=0.2)
+    x, y, vx, vy = tracker.state
+    assert 2.95 <= x <= 2.953 and 0.23 <= y <= 0.245
+    assert math.hypot(vx, vy) < 0.5
+    assert tracker.state.shape == (4,) and tracker.cov.shape == (4, 4)
+    # And a rolling ball reported along its way stays on its line (y = -1) at its speed.
+    model = BallModel()
+    truth = roll(model, [0.0, -1.0, 2.0, 0.0], 80)
+    tracker = BallTracker()
+    run_filter(tracker, truth[:31], np.random.default_rng(5))
+    for c in range(31, 81):
+        tracker.predict(1)
+        if c % 2 == 0:
+            tracker.update_report(*truth[c - 1, :2], age_s=0.02, sd_m=0.05)
+    assert tracker.state[:2] == pytest.approx(truth[80, :2], abs=0.05)
+    assert tracker.state[2:] == pytest.approx(truth[80, 2:], abs=0.2)

@@ -477,7 +477,9 @@ class BallTracker:
         if not self._initialized:
             self._start(z, r, np.zeros(2), self.params.init_velocity_sd_mps)
         elif self._nis(z, h, r) <= self._gate:
-            self._kf.update(z, R=r, H=h)
+            # With H given, filterpy takes z as it comes: a flat z would broadcast against H x (2, 1) into a
+            # 2x2 residual, and the y axis would be corrected by x - y.
+            self._kf.update(z.reshape(2, 1), R=r, H=h)
         elif self.vision_age_s <= self.params.own_vision_trust_s:
             self.counters["reports_gated"] += 1
             return False
