@@ -40,6 +40,15 @@ Scenarios (team frame, metres; ``k`` the world's ball drag, 1.05 /s):
     a ball rolling (1.5-2 m/s at the start, set during the warm-up, so that
     the scored part is losing and finding a tracked ball) while the observer
     turns its head away (pan 110 deg) for 1.2 s, and back.
+``heard``
+    the same rolling ball while the observer looks away for 2 s, and a
+    teammate who sees it says where it was: a report every
+    ``HEARD_EVERY_CYCLES`` (2, one message per two cycles as on the 11-player
+    channel), the ball one cycle before (``age_s`` 0.02, delivered the next
+    cycle) with the teammate's own error (sd ``HEARD_SD_M``, 3 cm per axis),
+    fused by :meth:`WorldTracker.on_report` at the service's default report
+    sd. What an agent turned away from the ball has of it from the team
+    channel (the baseline only starts a track from a report).
 ``opponents``
     6 opponents walking for 15 s to random waypoints in view (one lane each,
     so that they do not collide), 0.2-0.6 m/s, turning on the way.
@@ -76,8 +85,10 @@ Figures per scenario (both filters, on the same data; vision frames only,
     ball crosses the prediction is within ``CROSSING_TOLERANCE_M`` (0.2 m) and
     stays so in every later frame showing the ball.
 
-A figure that does not apply is null. ``unseen`` adds ``rmse_unseen_m`` (the
-frames without the ball: what the prediction alone gives); every scenario
+A figure that does not apply is null. ``unseen`` and ``heard`` add
+``rmse_unseen_m`` and ``velocity_rmse_unseen_mps`` (the frames without the
+ball: what the prediction alone gives, or the prediction and the reports);
+every scenario
 adds ``frames`` and the localizer's ``pose_rmse_m``. ``update_ms`` is the
 median CPU time (of the thread, so other processes on the machine do not
 inflate it) of one tracker cycle (``on_percept`` and ``world``) over every
@@ -123,7 +134,7 @@ CYCLE_S = 0.02
 #: cycles at the start of every run that are not scored (the localizer and the tracks settle)
 WARMUP_CYCLES = 25
 FILTERS = ("kalman", "finite_difference")
-SCENARIOS = ("still", "rolling", "kick", "shot", "unseen", "opponents")
+SCENARIOS = ("still", "rolling", "kick", "shot", "unseen", "heard", "opponents")
 FIGURES = ("rmse_m", "velocity_rmse_mps", "stop_point_error_m", "goal_crossing_error_m", "goal_crossing_lead_s")
 #: velocities and stopping points are scored from this frame showing the ball after a velocity change on
 KICK_FRAME = 3
@@ -131,6 +142,9 @@ KICK_FRAME = 3
 CROSSING_LEAD_S = 0.5
 #: ... and must be within this distance of the truth (m)
 CROSSING_TOLERANCE_M = 0.2
+#: heard: a teammate's ball report every this many cycles, with this sd per axis (m)
+HEARD_EVERY_CYCLES = 2
+HEARD_SD_M = 0.03
 #: a rolling run ends when the true ball speed falls below this (m/s)
 NEARLY_STILL_MPS = 0.05
 # Issue 5's targets: ball error while visible (m), velocity error 3 frames after a kick (m/s),
@@ -552,6 +566,40 @@ def unseen_runs(seed: np.random.SeedSequence, quick: bool) -> list[Run]:
     return runs
 
 
+def _teammate_reports(rng: np.random.Generator) -> Callable[[Run], None]:
+    """A controller: every HEARD_EVERY_CYCLES a teammate reports the ball of the cycle before (module docstring)."""
+    last: list[np.ndarray] = []
+
+    def control(run: Run) -> None:
+        if last and run.cycle % HEARD_EVERY_CYCLES == 0:
+            x, y = last[-1] + rng.normal(0.0, HEARD_SD_M, 2)
+            for tracker in run.trackers.values():
+                tracker.on_report(2, CYCLE_S, ball_xy=(float(x), float(y)))
+        last[:] = [np.array([run.world.ball.x, run.world.ball.y])]
+
+    return control
+
+
+def heard_runs(seed: np.random.SeedSequence, quick: bool) -> list[Run]:
+    """A rolling ball while the observer looks away for 2 s, and a teammate reports it (module docstring)."""
+    count = 1 if quick else 4
+    rng = np.random.default_rng(seed.spawn(1)[0])
+    away = math.radians(110.0)
+    runs = []
+    for run_seed in seed.spawn(count):
+        speed = rng.uniform(1.5, 2.0)
+        start, heading = _pick_roll(rng, speed, max_bearing=math.radians(40.0))
+        run = Run(run_seed, _OBSERVER, ball=tuple(start))
+        run.trainer_ball(*start, speed * math.cos(heading), speed * math.sin(heading), kind="roll")
+        run.advance(WARMUP_CYCLES + 10)
+        run.world.command_head("left", 1, away, 0.0)
+        run.advance(100, control=_teammate_reports(rng))
+        run.world.command_head("left", 1, 0.0, 0.0)
+        run.advance(60 if quick else 120, until=_until_nearly_still)
+        runs.append(run)
+    return runs
+
+
 def _walk_to_waypoints(rng: np.random.Generator, lanes: dict[int, tuple[float, float]]) -> Callable[[Run], None]:
     """A controller: each opponent walks to random waypoints of its lane (x -2.5..5, y in its lane)."""
     waypoints: dict[int, np.ndarray] = {}
@@ -595,6 +643,7 @@ SCRIPTS: dict[str, Callable[[np.random.SeedSequence, bool], list[Run]]] = {
     "kick": kick_runs,
     "shot": shot_runs,
     "unseen": unseen_runs,
+    "heard": heard_runs,
     "opponents": opponents_runs,
 }
 
@@ -624,6 +673,7 @@ class _BallSamples:
     velocity_every_frame: list[float] = field(default_factory=list)  # the first frames after a change too
     stop: list[float] = field(default_factory=list)
     unseen: list[float] = field(default_factory=list)
+    unseen_velocity: list[float] = field(default_factory=list)
     after_change: list[tuple[str, float]] = field(default_factory=list)  # (kind, velocity error) at the KICK_FRAME
     crossing: list[float] = field(default_factory=list)
     leads: list[float] = field(default_factory=list)
@@ -648,6 +698,7 @@ class _BallSamples:
         for f in run.frames:
             if f.scored and not f.ball_seen and f.ball[name] is not None:
                 self.unseen.append(float(np.hypot(*(f.ball[name][:2] - f.ball_truth[:2]))))
+                self.unseen_velocity.append(float(np.hypot(*(f.ball[name][2:] - f.ball_truth[2:]))))
         for change in run.changes:
             if change.kind not in change_kinds:
                 continue
@@ -723,8 +774,9 @@ def scenario_figures(scenario: str, runs: list[Run], name: str) -> dict:
     else:
         out["goal_crossing_error_m"] = _round(_rms(samples.crossing))
         out["goal_crossing_lead_s"] = _round(min(samples.leads), 3)
-    if scenario == "unseen":
+    if scenario in ("unseen", "heard"):
         out["rmse_unseen_m"] = _round(_rms(samples.unseen))
+        out["velocity_rmse_unseen_mps"] = _round(_rms(samples.unseen_velocity))
         out["frames_unseen"] = len(samples.unseen)
     return out
 
@@ -766,7 +818,7 @@ def _timing_run(seed: np.random.SeedSequence, quick: bool) -> Run:
 
 def _targets(scenarios: dict, baseline: dict, update_22: dict) -> dict:
     """Issue 5's targets against the Kalman figures (``worst``: over the ball scenarios)."""
-    ball_scenarios = ("still", "rolling", "kick", "shot", "unseen")
+    ball_scenarios = ("still", "rolling", "kick", "shot", "unseen", "heard")
     rmse = max(scenarios[s]["rmse_m"] for s in ball_scenarios)
     stop = max(scenarios[s]["stop_point_error_m"] for s in ball_scenarios if s != "shot")
     kick = scenarios["kick"]["velocity_rmse_mps"]

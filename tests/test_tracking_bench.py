@@ -92,6 +92,16 @@ def test_kalman_beats_the_finite_difference_velocity_on_rolling(quick_runs):
     assert kalman < baseline  # quick run, seed 7: 0.03 against 0.12 m/s
 
 
+def test_a_ball_heard_from_a_teammate_stays_where_it_is_while_the_agent_looks_away(quick_runs):
+    (result, _), _ = quick_runs
+    heard = result["scenarios"]["heard"]
+    assert heard["frames_unseen"] > 0
+    # The fused reports keep the ball within centimetres (quick run, seed 7: 9 mm, 0.02 m/s; with the reports
+    # fused as a flat z against filterpy's H x it was 0.90 m and 1.3 m/s).
+    assert heard["rmse_unseen_m"] < 0.05 and heard["velocity_rmse_unseen_mps"] < 0.2
+    assert heard["rmse_unseen_m"] < result["baselines"]["finite_difference"]["scenarios"]["heard"]["rmse_unseen_m"]
+
+
 def test_a_shot_is_predicted_to_cross_where_it_crosses(quick_runs):
     (result, _), _ = quick_runs
     shot = result["scenarios"]["shot"]
