@@ -545,8 +545,14 @@ def shot_runs(seed: np.random.SeedSequence, quick: bool) -> list[Run]:
     return runs
 
 
-def unseen_runs(seed: np.random.SeedSequence, quick: bool) -> list[Run]:
-    """A rolling ball while the observer looks away (neck pan 110 deg) for 1.2 s."""
+def _look_away_runs(
+    seed: np.random.SeedSequence, quick: bool, away_cycles: int,
+    reports: Optional[Callable[[np.random.Generator], Callable[[Run], None]]] = None,
+) -> list[Run]:
+    """A rolling ball while the observer looks away (neck pan 110 deg) for ``away_cycles``, and back.
+
+    ``reports``: makes the controller that runs while it looks away (given the scenario's generator).
+    """
     count = 1 if quick else 4
     rng = np.random.default_rng(seed.spawn(1)[0])
     away = math.radians(110.0)
@@ -559,11 +565,16 @@ def unseen_runs(seed: np.random.SeedSequence, quick: bool) -> list[Run]:
         run.trainer_ball(*start, speed * math.cos(heading), speed * math.sin(heading), kind="roll")
         run.advance(WARMUP_CYCLES + 10)
         run.world.command_head("left", 1, away, 0.0)
-        run.advance(60)
+        run.advance(away_cycles, control=reports(rng) if reports is not None else None)
         run.world.command_head("left", 1, 0.0, 0.0)
         run.advance(60 if quick else 120, until=_until_nearly_still)
         runs.append(run)
     return runs
+
+
+def unseen_runs(seed: np.random.SeedSequence, quick: bool) -> list[Run]:
+    """A rolling ball while the observer looks away for 1.2 s."""
+    return _look_away_runs(seed, quick, 60)
 
 
 def _teammate_reports(rng: np.random.Generator) -> Callable[[Run], None]:
@@ -582,22 +593,7 @@ def _teammate_reports(rng: np.random.Generator) -> Callable[[Run], None]:
 
 def heard_runs(seed: np.random.SeedSequence, quick: bool) -> list[Run]:
     """A rolling ball while the observer looks away for 2 s, and a teammate reports it (module docstring)."""
-    count = 1 if quick else 4
-    rng = np.random.default_rng(seed.spawn(1)[0])
-    away = math.radians(110.0)
-    runs = []
-    for run_seed in seed.spawn(count):
-        speed = rng.uniform(1.5, 2.0)
-        start, heading = _pick_roll(rng, speed, max_bearing=math.radians(40.0))
-        run = Run(run_seed, _OBSERVER, ball=tuple(start))
-        run.trainer_ball(*start, speed * math.cos(heading), speed * math.sin(heading), kind="roll")
-        run.advance(WARMUP_CYCLES + 10)
-        run.world.command_head("left", 1, away, 0.0)
-        run.advance(100, control=_teammate_reports(rng))
-        run.world.command_head("left", 1, 0.0, 0.0)
-        run.advance(60 if quick else 120, until=_until_nearly_still)
-        runs.append(run)
-    return runs
+    return _look_away_runs(seed, quick, 100, _teammate_reports)
 
 
 def _walk_to_waypoints(rng: np.random.Generator, lanes: dict[int, tuple[float, float]]) -> Callable[[Run], None]:
