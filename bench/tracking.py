@@ -43,12 +43,16 @@ Scenarios (team frame, metres; ``k`` the world's ball drag, 1.05 /s):
 ``heard``
     the same rolling ball while the observer looks away for 2 s, and a
     teammate who sees it says where it was: a report every
-    ``HEARD_EVERY_CYCLES`` (2, one message per two cycles as on the 11-player
-    channel), the ball one cycle before (``age_s`` 0.02, delivered the next
+    ``HEARD_EVERY_CYCLES`` (6: on the 11-player channel one message is heard
+    every two cycles, and about a third of the team sees the ball), the ball
+    one cycle before (``age_s`` 0.02, delivered the next
     cycle) with the teammate's own error (sd ``HEARD_SD_M``, 3 cm per axis),
     fused by :meth:`WorldTracker.on_report` at the service's default report
-    sd. What an agent turned away from the ball has of it from the team
-    channel (the baseline only starts a track from a report).
+    sd. ``HEARD_DEFLECT_AFTER`` (10) cycles after it looked away the
+    trainer deflects the ball (60-120 deg, 3-6 m/s): the kick the agent
+    did not see, which only the reports tell it. What an agent turned away
+    from the ball has of it from the team channel (the baseline only starts
+    a track from a report).
 ``opponents``
     6 opponents walking for 15 s to random waypoints in view (one lane each,
     so that they do not collide), 0.2-0.6 m/s, turning on the way.
@@ -143,8 +147,10 @@ CROSSING_LEAD_S = 0.5
 #: ... and must be within this distance of the truth (m)
 CROSSING_TOLERANCE_M = 0.2
 #: heard: a teammate's ball report every this many cycles, with this sd per axis (m)
-HEARD_EVERY_CYCLES = 2
+HEARD_EVERY_CYCLES = 6
 HEARD_SD_M = 0.03
+#: heard: the trainer deflects the ball this many cycles after the observer looked away
+HEARD_DEFLECT_AFTER = 10
 #: a rolling run ends when the true ball speed falls below this (m/s)
 NEARLY_STILL_MPS = 0.05
 # Issue 5's targets: ball error while visible (m), velocity error 3 frames after a kick (m/s),
@@ -578,10 +584,18 @@ def unseen_runs(seed: np.random.SeedSequence, quick: bool) -> list[Run]:
 
 
 def _teammate_reports(rng: np.random.Generator) -> Callable[[Run], None]:
-    """A controller: every HEARD_EVERY_CYCLES a teammate reports the ball of the cycle before (module docstring)."""
+    """A controller: every HEARD_EVERY_CYCLES a teammate reports the ball of the cycle before; the trainer
+    deflects the ball HEARD_DEFLECT_AFTER cycles in (module docstring)."""
     last: list[np.ndarray] = []
+    calls = [0]
 
     def control(run: Run) -> None:
+        calls[0] += 1
+        if calls[0] == HEARD_DEFLECT_AFTER:
+            b = run.world.ball
+            turn = rng.choice([-1.0, 1.0]) * rng.uniform(math.radians(60.0), math.radians(120.0))
+            heading, speed = math.atan2(b.vy, b.vx) + turn, rng.uniform(3.0, 6.0)
+            run.trainer_ball(b.x, b.y, speed * math.cos(heading), speed * math.sin(heading), kind="deflect")
         if last and run.cycle % HEARD_EVERY_CYCLES == 0:
             x, y = last[-1] + rng.normal(0.0, HEARD_SD_M, 2)
             for tracker in run.trackers.values():

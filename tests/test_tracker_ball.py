@@ -317,3 +317,46 @@ def test_a_consistent_report_corrects_each_axis_by_its_own_innovation():
             tracker.update_report(*truth[c - 1, :2], age_s=0.02, sd_m=0.05)
     assert tracker.state[:2] == pytest.approx(truth[80, :2], abs=0.05)
     assert tracker.state[2:] == pytest.approx(truth[80, 2:], abs=0.2)
+
+
+def _kicked_while_looking_away(tracker: BallTracker, reports) -> tuple[np.ndarray, np.ndarray]:
+    """A ball seen lying at (2, 1); the agent looks away, and 0.1 s later the ball is kicked at 5 m/s along +x.
+    ``reports(cycle, truth_row)`` -> (x, y) or None is heard every 2 cycles (the content one cycle old).
+    Returns the estimate and the truth 0.3 s after the kick."""
+    seen_still_ball(tracker)
+    tracker.predict(5)
+    truth = roll(BallModel(), [2.0, 1.0, 5.0, 0.0], 15)
+    for k in range(1, 16):
+        tracker.predict(1)
+        if k % 2 == 0:
+            xy = reports(k, truth[k - 1])
+            if xy is not None:
+                tracker.update_report(*xy, age_s=0.02, sd_m=0.2)
+    return tracker.state, truth[15]
+
+
+def test_two_teammates_agreeing_on_a_kicked_ball_restart_the_track_of_an_agent_that_looked_away():
+    # Without the pair rule every report would be gated for a second (the own vision saw the ball lie still).
+    rng = np.random.default_rng(11)
+    tracker = BallTracker()
+    state, truth = _kicked_while_looking_away(tracker, lambda k, t: t[:2] + rng.normal(0.0, 0.02, 2))
+    assert tracker.counters["reports_maneuver"] == 1 and tracker.counters["reports_gated"] == 1
+    assert state[:2] == pytest.approx(truth[:2], abs=0.1)
+    assert state[2:] == pytest.approx(truth[2:], abs=1.0)
+
+
+def test_gated_reports_that_disagree_do_not_move_a_ball_the_agent_saw():
+    # One teammate says the ball is 3 m off, the next 3 m off the other way: both gated, the track kept.
+    tracker = BallTracker()
+    state, _ = _kicked_while_looking_away(tracker, lambda k, t: (2.0, 4.0) if k % 4 == 0 else (2.0, -2.0))
+    assert tracker.counters["reports_maneuver"] == 0 and tracker.counters["reports_gated"] == 7
+    assert state[:2] == pytest.approx([2.0, 1.0], abs=0.05)
+    # A vision frame in between breaks a pair: the report after it is judged against what the agent saw.
+    tracker = BallTracker()
+    seen_still_ball(tracker)
+    assert not tracker.update_report(4.0, 1.0, age_s=0.02, sd_m=0.2)
+    tracker.predict(2)
+    tracker.update_vision(np.array([2.0, 1.0]), np.eye(2) * R_SD**2)
+    tracker.predict(2)
+    assert not tracker.update_report(4.2, 1.0, age_s=0.02, sd_m=0.2)
+    assert tracker.counters["reports_maneuver"] == 0

@@ -46,7 +46,8 @@ away. The track from before the jump is kept, predicted, for one more
 vision frame: if the next measurement fits it and not the re-initialized
 track, the jump was an outlier and the old track is restored
 (``outliers_rejected``). Heard reports are delayed position measurements, fused through the
-model run backwards over their age.
+model run backwards over their age; one the gate refuses is dropped while the agent's own vision is
+recent, unless the next report agrees with it (a kick the agent did not see: ``reports_maneuver``).
 
 :class:`FiniteDifferenceBall` is the baseline with the same interface:
 latest position, velocity by finite differences over the last frames.
@@ -254,6 +255,11 @@ class BallTrackerParams:
     ``own_vision_trust_s``: a gated report is dropped while the agent's own
     vision saw the ball this recently; after that, a gated report
     re-initializes the track (the ball moved while nobody of us looked).
+    Unless the next report is gated too and agrees with it: two gated
+    reports whose contents are at most ``reinit_max_gap_s`` apart, the
+    second within ``report_agreement_speed_mps`` times that gap (plus 3 sd
+    of their difference) of the first, are a kick the own vision did not see
+    (it looked away): the track restarts from them, with their velocity.
     """
 
     model: BallModel = field(default_factory=BallModel)
@@ -264,12 +270,13 @@ class BallTrackerParams:
     reinit_max_gap_s: float = 0.25
     max_report_age_s: float = 1.0
     own_vision_trust_s: float = 1.0
+    report_agreement_speed_mps: float = 8.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.gate_probability <= 1.0:
             raise ValueError(f"gate_probability must be in (0, 1], got {self.gate_probability}")
         for name in ("accel_noise_sd_mps2", "init_velocity_sd_mps", "reinit_velocity_sd_mps",
-                     "reinit_max_gap_s", "max_report_age_s", "own_vision_trust_s"):
+                     "reinit_max_gap_s", "max_report_age_s", "own_vision_trust_s", "report_agreement_speed_mps"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
@@ -329,6 +336,8 @@ class BallTracker:
         self._last_vision: tuple[int, np.ndarray] | None = None  # (cycle, z) of the last vision position
         # (x, P) of the track as it was before the last maneuver, predicted on until the next frame.
         self._before_maneuver: tuple[np.ndarray, np.ndarray] | None = None
+        # (content cycle, z, sd) of the last report the gate refused while the own vision was recent.
+        self._gated_report: tuple[int, np.ndarray, float] | None = None
         self.counters = {
             "vision_updates": 0,
             "gate_events": 0,
@@ -337,6 +346,7 @@ class BallTracker:
             "reports_stale": 0,
             "reports_gated": 0,
             "reports_reinit": 0,
+            "reports_maneuver": 0,
         }
 
     # -- read-out ------------------------------------------------------------------
@@ -422,6 +432,7 @@ class BallTracker:
         r = _check_cov2("ball measurement covariance", r)
         previous = self._last_vision
         self._last_vision = (self._cycles, z.copy())
+        self._gated_report = None  # the own eyes are fresher than any pair of reports
         self._last_update_cycle = self._cycles
         self.counters["vision_updates"] += 1
         if not self._initialized:
@@ -458,7 +469,9 @@ class BallTracker:
         ``(x, y)``: the ball in our team frame (m) ``age_s`` seconds ago,
         isotropic sd ``sd_m`` (m). Dropped and counted when older than
         ``max_report_age_s`` (``reports_stale``) or outside the gate
-        (``reports_gated``) while the own vision is recent; a gated report
+        (``reports_gated``) while the own vision is recent, unless it agrees
+        with the gated report before it (``reports_maneuver``, class
+        docstring of :class:`BallTrackerParams`); a gated report
         re-initializes a track the own vision has not confirmed for
         ``own_vision_trust_s`` (``reports_reinit``).
         """
@@ -474,6 +487,7 @@ class BallTracker:
         age_cycles = int(round(age_s / self.model.cycle_s))
         h, extra_var = delayed_position_model(self.model, age_cycles, self.params.accel_noise_sd_mps2)
         r = np.eye(2) * (sd_m**2 + extra_var)
+        gated, self._gated_report = self._gated_report, None
         if not self._initialized:
             self._start(z, r, np.zeros(2), self.params.init_velocity_sd_mps)
         elif self._nis(z, h, r) <= self._gate:
@@ -481,14 +495,40 @@ class BallTracker:
             # 2x2 residual, and the y axis would be corrected by x - y.
             self._kf.update(z.reshape(2, 1), R=r, H=h)
         elif self.vision_age_s <= self.params.own_vision_trust_s:
-            self.counters["reports_gated"] += 1
-            return False
+            velocity = self._agreeing_velocity(gated, z, sd_m, age_cycles)
+            if velocity is None:
+                self._gated_report = (self._cycles - age_cycles, z, sd_m)
+                self.counters["reports_gated"] += 1
+                return False
+            # Two teammates agree on a ball our own eyes last saw elsewhere: it was kicked meanwhile.
+            self.counters["reports_maneuver"] += 1
+            now = np.concatenate((z, velocity))
+            for _ in range(age_cycles):
+                now = self.model.step(now)
+            self._start(now[:2], r, now[2:], self.params.reinit_velocity_sd_mps)
         else:
             self.counters["reports_reinit"] += 1
             self._start(z, r, np.zeros(2), self.params.init_velocity_sd_mps)
         self._last_update_cycle = self._cycles
         self.counters["reports_fused"] += 1
         return True
+
+
+    def _agreeing_velocity(self, gated: tuple[int, np.ndarray, float] | None, z: np.ndarray, sd_m: float,
+                           age_cycles: int) -> np.ndarray | None:
+        """The ball's velocity at ``z``'s time (m/s) from the gated report before it, if the two agree; else None."""
+        if gated is None:
+            return None
+        cycle, z0, sd0 = gated
+        gap = self._cycles - age_cycles - cycle
+        if not 0 < gap * self.model.cycle_s <= self.params.reinit_max_gap_s:
+            return None
+        reach = self.params.report_agreement_speed_mps * gap * self.model.cycle_s + 3.0 * math.hypot(sd_m, sd0)
+        if math.hypot(*(z - z0)) > reach:
+            return None
+        a = self.model.decay_per_cycle
+        rolled = self.model.cycle_s * a * (1.0 - a**gap) / (1.0 - a)
+        return (z - z0) / rolled * a**gap
 
 
 # --- the finite-difference baseline ---------------------------------------------------
