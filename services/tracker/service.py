@@ -34,11 +34,12 @@ class TrackerSettings:
     #: a pose stream this many cycles behind the percept is taken as silent (the localizer is
     #: restarting): track with the last pose at once instead of waiting every cycle
     stale_after_cycles: int = 5
-    #: fuse a teammate's ball report only when our own sighting is older than this (s).
-    #: Reports are for the ball we do not see; while we see it, a delayed report adds only
-    #: the teammate's errors, and through the delayed-position model they reach the velocity
-    #: (in an 11-v-11 game: velocity p95 36 m/s with reports always fused).
-    ball_reports_after_s: float = 0.5
+    #: fuse a teammate's ball report only when our own sighting is older than this (s): more
+    #: than a vision frame (3 cycles) missed. While we see the ball a report adds only the
+    #: teammate's errors; once we do not, it is all we have of a kick we did not see. (It was
+    #: 0.5 s while reports were fused wrongly, before 37b72b2, which put the velocity's p95 at
+    #: 36 m/s with reports always fused; then a kick the agent turned from went unheard for 0.5 s.)
+    ball_reports_after_s: float = 0.1
 
 
 class TrackerService(Service):
