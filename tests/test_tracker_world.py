@@ -263,3 +263,33 @@ def test_finite_difference_baseline_plugs_in():
     truth, est = roll_in_view(tracker, (-8.0, 0.0, 0.0), STANDING, 60, seed=4)
     assert np.hypot(*(est[-1, :2] - truth[-1, :2])) < 0.05
     assert tracker.prediction() is not None
+
+
+def test_the_service_passes_ball_reports_on_once_the_own_sighting_is_a_tenth_of_a_second_old():
+    from services.tracker.service import TrackerService, TrackerSettings
+    from services.tracker.world_tracker import WorldTracker
+    from shared.schemas import TeamReport
+
+    service = TrackerService(TrackerSettings())
+    me = AgentId("Apollo3D", 1, "left")
+    service._tracker = WorldTracker(SIMSPARK_FIELD, me)
+    ball = service._tracker.ball
+    ball.update_vision(np.array([2.0, 1.0]), np.eye(2) * 1e-4)
+
+    def hear(cycle: int) -> None:
+        service._reports.append(TeamReport(listener=me, cycle=cycle, sender=2, age_s=0.02, sees_ball=True,
+                                           ball=(2.01, 1.0), position=(0.0, 0.0)))
+        service._fuse_reports(cycle)
+
+    ball.predict(3)  # a vision frame missed: our own sighting (0.06 s) is fresher than any report
+    hear(3)
+    assert ball.counters["reports_fused"] == 0
+    ball.predict(3)  # 0.12 s: the teammate's word counts
+    hear(6)
+    assert ball.counters["reports_fused"] == 1
+    # A teammate that does not see the ball says nothing of it.
+    ball.predict(2)
+    service._reports.append(TeamReport(listener=me, cycle=8, sender=3, age_s=0.02, sees_ball=False,
+                                       ball=(5.0, 5.0), position=(0.0, 0.0)))
+    service._fuse_reports(8)
+    assert ball.counters["reports_fused"] == 1 and ball.counters["reports_gated"] == 0
