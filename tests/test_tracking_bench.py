@@ -96,8 +96,9 @@ def test_a_ball_heard_from_a_teammate_stays_where_it_is_while_the_agent_looks_aw
     (result, _), _ = quick_runs
     heard = result["scenarios"]["heard"]
     assert heard["frames_unseen"] > 0
-    # The fused reports keep the ball within centimetres (quick run, seed 7: 9 mm, 0.02 m/s; with the reports
-    # fused as a flat z against filterpy's H x it was 0.90 m and 1.3 m/s).
+    # The fused reports keep the ball within centimetres, the unseen kick included (quick run, seed 7: 16 mm,
+    # 0.02 m/s; the finite-difference baseline 1.7 m; with the reports fused as a flat z against filterpy's H x,
+    # before the kick was added, 0.90 m and 1.3 m/s).
     assert heard["rmse_unseen_m"] < 0.05 and heard["velocity_rmse_unseen_mps"] < 0.2
     assert heard["rmse_unseen_m"] < result["baselines"]["finite_difference"]["scenarios"]["heard"]["rmse_unseen_m"]
 

@@ -144,6 +144,16 @@ class BallModel:
         f[2, 2] = f[3, 3] = a**n
         return f
 
+    def end_velocity(self, displacement: np.ndarray, cycles: int) -> np.ndarray:
+        """The velocity (m/s) at the end of ``cycles`` steps in which the ball covered ``displacement`` (m).
+
+        Friction left out: over n cycles a speed s at the start covers
+        ``dt s (a + ... + a^n)`` and ends as ``s a^n``.
+        """
+        a, dt = self.decay_per_cycle, self.cycle_s
+        rolled = dt * a * (1.0 - a**cycles) / (1.0 - a)
+        return np.asarray(displacement, dtype=float) / rolled * a**cycles
+
     def friction_velocity_change(self, vx: float, vy: float) -> tuple[float, float]:
         """The velocity change (m/s) the constant friction adds to the decayed velocity in one step.
 
@@ -455,11 +465,7 @@ class BallTracker:
         if previous is not None:
             gap = self._cycles - previous[0]
             if 0 < gap * self.model.cycle_s <= self.params.reinit_max_gap_s:
-                # Displacement over n cycles is dt s (a + ... + a^n) for a speed s
-                # at the start; the speed at the end is s a^n.
-                a = self.model.decay_per_cycle
-                rolled = self.model.cycle_s * a * (1.0 - a**gap) / (1.0 - a)
-                velocity = (z - previous[1]) / rolled * a**gap
+                velocity = self.model.end_velocity(z - previous[1], gap)
         self._start(z, r, velocity, self.params.reinit_velocity_sd_mps)
         return "maneuver"
 
@@ -513,7 +519,6 @@ class BallTracker:
         self.counters["reports_fused"] += 1
         return True
 
-
     def _agreeing_velocity(self, gated: tuple[int, np.ndarray, float] | None, z: np.ndarray, sd_m: float,
                            age_cycles: int) -> np.ndarray | None:
         """The ball's velocity at ``z``'s time (m/s) from the gated report before it, if the two agree; else None."""
@@ -526,9 +531,7 @@ class BallTracker:
         reach = self.params.report_agreement_speed_mps * gap * self.model.cycle_s + 3.0 * math.hypot(sd_m, sd0)
         if math.hypot(*(z - z0)) > reach:
             return None
-        a = self.model.decay_per_cycle
-        rolled = self.model.cycle_s * a * (1.0 - a**gap) / (1.0 - a)
-        return (z - z0) / rolled * a**gap
+        return self.model.end_velocity(z - z0, gap)
 
 
 # --- the finite-difference baseline ---------------------------------------------------
