@@ -293,3 +293,14 @@ def test_the_service_passes_ball_reports_on_once_the_own_sighting_is_a_tenth_of_
                                        ball=(5.0, 5.0), position=(0.0, 0.0)))
     service._fuse_reports(8)
     assert ball.counters["reports_fused"] == 1 and ball.counters["reports_gated"] == 0
+
+
+@pytest.mark.parametrize("values", [{"ball_reports_after_s": -1.0}, {"ball_reports_after_s": math.nan},
+                                    {"pose_timeout_s": math.inf}, {"stale_after_cycles": 0}])
+def test_a_bad_tracker_setting_is_a_config_error_naming_it(values):
+    from services.tracker.service import TrackerSettings
+    from shared.config import ConfigError, load
+
+    with pytest.raises(ConfigError, match=next(iter(values))):
+        load(TrackerSettings, values)
+    assert load(TrackerSettings, {"ball_reports_after_s": 0.0}).ball_reports_after_s == 0.0

@@ -8,6 +8,7 @@ result does not depend on message timing.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from shared import keys
@@ -40,6 +41,14 @@ class TrackerSettings:
     #: 0.5 s while reports were fused wrongly, before 37b72b2, which put the velocity's p95 at
     #: 36 m/s with reports always fused; then a kick the agent turned from went unheard for 0.5 s.)
     ball_reports_after_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("pose_timeout_s", "ball_reports_after_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number of seconds >= 0, got {value}")
+        if self.stale_after_cycles < 1:
+            raise ValueError(f"stale_after_cycles must be >= 1, got {self.stale_after_cycles}")
 
 
 class TrackerService(Service):
