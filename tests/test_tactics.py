@@ -667,3 +667,33 @@ def test_the_role_plan_is_reused_while_the_shared_data_stay_the_same_and_equals_
     moved = [r if r.sender != 7 else heard(me, 7, (3.0, -2.0), ball, cycle=103) for r in reports]
     t.step(percept(me, 104), pose(me, 1.02, 3.0, 0.0, 104), world(me, (2.02, 1.0), cycle=104), moved)
     assert (t.plans_computed, t.plans_reused) == (2, 1)
+
+
+def test_a_ball_rolling_at_the_hero_from_the_front_is_met_not_waited_for():
+    me = agent()
+    p = pose(me, 0.0, 0.0, 0.0)  # facing the opponent goal; an opponent's kick rolls at it from 1.5 m
+    a = decide_action(me, FIELD, percept(me), p, world(me, (1.5, 0.1), vx=-3.0), Role.HERO, None)
+    v = field_velocity(p, a.walk)
+    assert a.kick is None and v[0] > 0.3  # it walks at the ball
+    assert angle_between(v, (1.5, 0.1)) < 0.3
+    assert abs(math.remainder(p.theta + a.walk[2], 2 * math.pi)) < 0.5  # still facing its aim, not turning away
+
+
+def test_a_ball_rolling_past_the_hero_from_behind_is_followed_beside_its_path():
+    me = agent()
+    p = pose(me, 0.0, 0.0, math.pi)  # facing back at a pass rolling up the field at it from 1.2 m behind
+    b = world(me, (-1.2, -0.05), vx=2.5)  # it stops about 1.2 m beyond the Hero
+    a = decide_action(me, FIELD, percept(me), p, b, Role.HERO, None)
+    v = field_velocity(p, a.walk)
+    assert a.kick is None
+    assert v[0] > 0.2  # toward where the ball stops, not sideways or at the ball
+    assert v[1] > 0.1  # and out of its path, on its own side (the path runs just below it)
+
+
+def test_ball_coming_needs_a_rolling_ball_whose_path_passes_near_the_player_ahead_of_it():
+    from services.coordinator.hero_behaviour import ball_coming
+    assert ball_coming((0.0, 0.0), (2.0, 0.2), (-3.0, 0.0))
+    assert not ball_coming((0.0, 0.0), (2.0, 0.2), (-0.3, 0.0))  # too slow
+    assert not ball_coming((0.0, 0.0), (2.0, 0.8), (-3.0, 0.0))  # passes 0.8 m beside
+    assert not ball_coming((0.0, 0.0), (2.0, 0.2), (3.0, 0.0))  # rolling away
+

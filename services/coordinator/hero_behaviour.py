@@ -106,6 +106,29 @@ that kick would stop. The vote, costing every teammate where it meets the
 rolling ball, hands the Hero's role to the receiver as the ball leaves.
 ``pass_max_m = 0`` turns passing off.
 
+A ball rolling at the Hero
+--------------------------
+A ball coming at the Hero (:func:`ball_coming`: faster than
+``receive_min_ball_speed_mps``, its path passing within ``receive_lane_m``
+of the Hero, ahead of it) reaches it sooner than the Hero could walk
+anywhere, so the meeting point is where the Hero stands. The approach
+above then had it stand still on its line waiting (the ball coming from
+the opponent side), or step sideways out of the way to a point beside
+the ball (the ball coming from behind, a pass or a clearance), in
+traced games about half a second per such ball in which the Hero did not
+go for it. Instead:
+
+* from the front (the Hero behind the meeting point for its aim) it walks
+  at the ball, facing its aim: the foot meets the ball sooner, the ball
+  bounces off it (restitution 0.3) and lies in front of the Hero;
+* from behind, when the ball will roll well past it (its rest point
+  ``ball + v / k`` lies more than ``clear_radius_m + approach_behind_m``
+  beyond the Hero along the path), it heads for the approach
+  point behind the rest point, ``clear_radius_m`` to its own side of the
+  path: it makes room for the ball and is on its way to where the ball
+  stops, behind it, when the ball has passed. A ball that stops short of
+  that is gone round as any other.
+
 The shot
 --------
 A full kick slows by ``k`` per metre rolled (``dv/dx = -k``): from 6 m/s it
@@ -133,7 +156,7 @@ from shared.schemas import Action, AgentId, Pose
 from services.coordinator.skeleton_behaviour import BehaviourParams, walk_to
 
 __all__ = [
-    "HeroParams", "intercept_point", "lane_blocked", "escape_direction", "pass_option", "around_ball", "keep_right",
+    "HeroParams", "intercept_point", "ball_coming", "lane_blocked", "escape_direction", "pass_option", "around_ball", "keep_right",
     "shot_target", "hero_action",
 ]
 
@@ -206,6 +229,10 @@ class HeroParams:
     pass_min_gain_pressed_m: float = -1.0
     #: added to a pass's score when the receive point is within shoot_range_m of the goal (m)
     pass_shot_bonus_m: float = 2.0
+    #: a ball faster than this (m/s) whose path passes within receive_lane_m of the Hero ahead of it is
+    #: one coming at it (:func:`ball_coming`; module docstring, "A ball rolling at the Hero"; lane 0: off)
+    receive_min_ball_speed_mps: float = 0.5
+    receive_lane_m: float = 0.5
 
     def __post_init__(self) -> None:
         for name, v in vars(self).items():
@@ -240,6 +267,21 @@ def intercept_point(
     (x, y), = ball_roll.meeting_points(np.asarray([me]), np.asarray(ball), np.asarray(velocity), walk_speed_mps,
                                        p.ball_decay_per_s, p.intercept_max_s, p.intercept_step_s)
     return (float(x), float(y))
+
+
+def ball_coming(
+    me: tuple[float, float], ball: tuple[float, float], velocity: tuple[float, float], p: HeroParams | None = None,
+) -> bool:
+    """Whether the ball rolls at ``me`` (team frame, m, m/s): faster than ``p.receive_min_ball_speed_mps``,
+    ``me`` ahead of it on its path and within ``p.receive_lane_m`` of that path (module docstring)."""
+    p = p or HeroParams()
+    speed = math.hypot(*velocity)
+    if speed <= p.receive_min_ball_speed_mps:
+        return False
+    dx, dy = me[0] - ball[0], me[1] - ball[1]
+    ahead = (dx * velocity[0] + dy * velocity[1]) / speed
+    beside = abs(dx * velocity[1] - dy * velocity[0]) / speed
+    return ahead > 0.0 and beside < p.receive_lane_m
 
 
 def lane_blocked(
@@ -565,6 +607,20 @@ def hero_action(
         omega = max(-b.max_turn, min(b.max_turn, b.turn_gain * heading_error))
         c, s = math.cos(heading_error), math.sin(heading_error)
         return Action(agent, cycle, walk=(p.dribble_speed_mps * c, vy + p.dribble_speed_mps * s, omega), head=head)
+
+    # A ball rolling at the Hero (module docstring): meet it from the front, make room for it from behind.
+    if ball_coming((pose.x, pose.y), ball, ball_velocity, p):
+        if along <= 0.05:
+            return Action(agent, cycle, walk=walk_to(pose, ball[0], ball[1], aim, b), head=head)
+        rx, ry = _rolled(ball, ball_velocity, math.inf, p.ball_decay_per_s)
+        dx, dy = ball_velocity[0] / speed, ball_velocity[1] / speed
+        if (rx - pose.x) * dx + (ry - pose.y) * dy > p.clear_radius_m + p.approach_behind_m:
+            tx, ty = _target(field, (rx, ry), opponents, p)
+            aim_rest = math.atan2(ty - ry, tx - rx)
+            side = 1.0 if dx * (pose.y - ball[1]) - dy * (pose.x - ball[0]) >= 0.0 else -1.0
+            wx = rx - p.approach_behind_m * math.cos(aim_rest) - side * p.clear_radius_m * dy
+            wy = ry - p.approach_behind_m * math.sin(aim_rest) + side * p.clear_radius_m * dx
+            return Action(agent, cycle, walk=walk_to(pose, wx, wy, aim_rest, b), head=head)
 
     # Approach: beside the ball when in front of it, then diagonally behind it, then the approach point
     # (each waypoint lies in the next stage, so the walk always progresses).
