@@ -697,3 +697,22 @@ def test_ball_coming_needs_a_rolling_ball_whose_path_passes_near_the_player_ahea
     assert not ball_coming((0.0, 0.0), (2.0, 0.8), (-3.0, 0.0))  # passes 0.8 m beside
     assert not ball_coming((0.0, 0.0), (2.0, 0.2), (3.0, 0.0))  # rolling away
 
+
+def test_a_formation_player_near_a_rolling_ball_neither_follows_it_nor_cuts_across_to_meet_it():
+    me = agent(7)
+    p = pose(me, 0.0, 0.0, 0.0)
+    ball, rolling = (1.5, 0.0), (3.0, 0.0)  # it stops about 4.4 m ahead: beyond keep_off_ball_m
+    follow = (0.7, 0.0, 0.0)
+    assert np.allclose(field_velocity(p, keep_off_ball(p, follow, ball, rolling, P)), 0.0)
+    # a ball rolling past 1 m to the side: walking over to where it would meet it is cut
+    passing, across = (1.5, 1.0), (-3.0, 0.0)
+    to_path = (0.0, 0.7, 0.0)
+    from shared import ball_roll
+    (met,) = ball_roll.meeting_points(np.zeros((1, 2)), np.array(passing), np.array(across), P.behaviour.max_speed,
+                                      P.hero.ball_decay_per_s)
+    v = field_velocity(p, keep_off_ball(p, to_path, passing, across, P))
+    assert v @ (met / np.hypot(*met)) < 1e-3 and v @ (np.array(passing) / np.hypot(*passing)) < 1e-3
+    away = (0.0, -0.7, 0.0)  # stepping back from the path is left alone
+    assert np.allclose(keep_off_ball(p, away, passing, across, P), away)
+    # away from the ball it walks on: the caps hold only near it
+    assert keep_off_ball(p, follow, (-3.0, 0.0), (-3.0, 0.0), P) == follow

@@ -67,6 +67,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from shared import ball_roll
 from shared.field import FieldModel, wrap_angle
 from shared.schemas import Action, AgentId, BallEstimate, Percept, Pose, TeamReport, WorldModel
 from shared.team_message import Role, TeamMessage
@@ -257,19 +258,38 @@ def keep_off_ball(
     pose: Pose, walk: tuple[float, float, float], ball: tuple[float, float], ball_velocity: tuple[float, float],
     p: TacticsParams,
 ) -> tuple[float, float, float]:
-    """A formation player's ``walk`` without any component toward the ball or where it will stop.
+    """A formation player's ``walk`` without any component toward the ball, where it will stop, or where
+    the player would meet it.
 
     Within ``keep_off_ball_m`` of the ball, or of its rest point ``ball + v / k``
     (``k`` the ball's speed decay, :class:`~services.coordinator.hero_behaviour.HeroParams`),
     the walk's component toward that point is removed: the ball is the
     Hero's, and a player walking at it (to a slot beyond it, or backing away
-    along the path of a ball rolling at it) would be a second Hero.
+    along the path of a ball rolling at it) would be a second Hero. Near the
+    ball, so is one following it to where it stops however far that is, or
+    cutting across to where it would meet the rolling ball walking at
+    ``p.behaviour.max_speed`` (:func:`shared.ball_roll.meeting_points`): in traced games most
+    second Heroes were formation players within 2 m of a rolling ball
+    walking toward its rest point, more than ``keep_off_ball_m`` away.
     """
     k = p.hero.ball_decay_per_s
     rest = (ball[0] + ball_velocity[0] / k, ball[1] + ball_velocity[1] / k)
-    caps = [(x, y, 0.0) for x, y in (ball, rest)
-            if math.hypot(x - pose.x, y - pose.y) < p.keep_off_ball_m]
-    return _cap_closing(pose, walk, caps)
+    near_ball = math.hypot(ball[0] - pose.x, ball[1] - pose.y) < p.keep_off_ball_m
+    points = [ball, rest]
+    if near_ball and math.hypot(*ball_velocity) > 0.0:
+        (mx, my), = ball_roll.meeting_points(np.asarray([[pose.x, pose.y]]), np.asarray(ball),
+                                             np.asarray(ball_velocity), p.behaviour.max_speed, k,
+                                             p.hero.intercept_max_s, p.hero.intercept_step_s)
+        points.append((float(mx), float(my)))
+    caps = [(x, y, 0.0) for x, y in points
+            if near_ball or math.hypot(x - pose.x, y - pose.y) < p.keep_off_ball_m]
+    # Cutting one component can bring back another: repeat the cuts (they converge) until all hold.
+    for _ in range(8):
+        capped = _cap_closing(pose, walk, caps)
+        if np.allclose(capped, walk, atol=1e-9):
+            break
+        walk = capped
+    return walk
 
 
 # --- the behaviour ---------------------------------------------------------------------------------
