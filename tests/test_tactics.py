@@ -669,10 +669,13 @@ def test_the_role_plan_is_reused_while_the_shared_data_stay_the_same_and_equals_
     assert (t.plans_computed, t.plans_reused) == (2, 1)
 
 
+RECEIVE = dataclasses.replace(P, hero=dataclasses.replace(P.hero, receive_lane_m=0.5))
+
+
 def test_a_ball_rolling_at_the_hero_from_the_front_is_met_not_waited_for():
     me = agent()
     p = pose(me, 0.0, 0.0, 0.0)  # facing the opponent goal; an opponent's kick rolls at it from 1.5 m
-    a = decide_action(me, FIELD, percept(me), p, world(me, (1.5, 0.1), vx=-3.0), Role.HERO, None)
+    a = decide_action(me, FIELD, percept(me), p, world(me, (1.5, 0.1), vx=-3.0), Role.HERO, None, params=RECEIVE)
     v = field_velocity(p, a.walk)
     assert a.kick is None and v[0] > 0.3  # it walks at the ball
     assert angle_between(v, (1.5, 0.1)) < 0.3
@@ -683,36 +686,44 @@ def test_a_ball_rolling_past_the_hero_from_behind_is_followed_beside_its_path():
     me = agent()
     p = pose(me, 0.0, 0.0, math.pi)  # facing back at a pass rolling up the field at it from 1.2 m behind
     b = world(me, (-1.2, -0.05), vx=2.5)  # it stops about 1.2 m beyond the Hero
-    a = decide_action(me, FIELD, percept(me), p, b, Role.HERO, None)
+    a = decide_action(me, FIELD, percept(me), p, b, Role.HERO, None, params=RECEIVE)
     v = field_velocity(p, a.walk)
     assert a.kick is None
     assert v[0] > 0.2  # toward where the ball stops, not sideways or at the ball
     assert v[1] > 0.1  # and out of its path, on its own side (the path runs just below it)
+    # off (the default): it steps aside to a point beside where it meets the ball, as before
+    old = field_velocity(p, decide_action(me, FIELD, percept(me), p, b, Role.HERO, None).walk)
+    assert old[0] < 0.0
 
 
 def test_ball_coming_needs_a_rolling_ball_whose_path_passes_near_the_player_ahead_of_it():
     from services.coordinator.hero_behaviour import ball_coming
-    assert ball_coming((0.0, 0.0), (2.0, 0.2), (-3.0, 0.0))
-    assert not ball_coming((0.0, 0.0), (2.0, 0.2), (-0.3, 0.0))  # too slow
-    assert not ball_coming((0.0, 0.0), (2.0, 0.8), (-3.0, 0.0))  # passes 0.8 m beside
-    assert not ball_coming((0.0, 0.0), (2.0, 0.2), (3.0, 0.0))  # rolling away
+    h = RECEIVE.hero
+    assert ball_coming((0.0, 0.0), (2.0, 0.2), (-3.0, 0.0), h)
+    assert not ball_coming((0.0, 0.0), (2.0, 0.2), (-3.0, 0.0))  # off by default
+    assert not ball_coming((0.0, 0.0), (2.0, 0.2), (-0.3, 0.0), h)  # too slow
+    assert not ball_coming((0.0, 0.0), (2.0, 0.8), (-3.0, 0.0), h)  # passes 0.8 m beside
+    assert not ball_coming((0.0, 0.0), (2.0, 0.2), (3.0, 0.0), h)  # rolling away
 
 
 def test_a_formation_player_near_a_rolling_ball_neither_follows_it_nor_cuts_across_to_meet_it():
     me = agent(7)
     p = pose(me, 0.0, 0.0, 0.0)
+    path = dataclasses.replace(P, keep_off_ball_path=True)
     ball, rolling = (1.5, 0.0), (3.0, 0.0)  # it stops about 4.4 m ahead: beyond keep_off_ball_m
     follow = (0.7, 0.0, 0.0)
-    assert np.allclose(field_velocity(p, keep_off_ball(p, follow, ball, rolling, P)), 0.0)
+    assert np.allclose(field_velocity(p, keep_off_ball(p, follow, ball, rolling, path)), 0.0)
+    assert keep_off_ball(p, follow, ball, rolling, P) != follow  # by default only its component toward the ball
+    assert field_velocity(p, keep_off_ball(p, (0.5, 0.5, 0.0), ball, rolling, P))[1] > 0.4
     # a ball rolling past 1 m to the side: walking over to where it would meet it is cut
     passing, across = (1.5, 1.0), (-3.0, 0.0)
     to_path = (0.0, 0.7, 0.0)
     from shared import ball_roll
     (met,) = ball_roll.meeting_points(np.zeros((1, 2)), np.array(passing), np.array(across), P.behaviour.max_speed,
                                       P.hero.ball_decay_per_s)
-    v = field_velocity(p, keep_off_ball(p, to_path, passing, across, P))
+    v = field_velocity(p, keep_off_ball(p, to_path, passing, across, path))
     assert v @ (met / np.hypot(*met)) < 1e-3 and v @ (np.array(passing) / np.hypot(*passing)) < 1e-3
     away = (0.0, -0.7, 0.0)  # stepping back from the path is left alone
-    assert np.allclose(keep_off_ball(p, away, passing, across, P), away)
+    assert np.allclose(keep_off_ball(p, away, passing, across, path), away)
     # away from the ball it walks on: the caps hold only near it
-    assert keep_off_ball(p, follow, (-3.0, 0.0), (-3.0, 0.0), P) == follow
+    assert keep_off_ball(p, follow, (-3.0, 0.0), (-3.0, 0.0), path) == follow

@@ -116,7 +116,8 @@ above then had it stand still on its line waiting (the ball coming from
 the opponent side), or step sideways out of the way to a point beside
 the ball (the ball coming from behind, a pass or a clearance), in
 traced games about half a second per such ball in which the Hero did not
-go for it. Instead:
+go for it. With ``receive_lane_m`` > 0 (0, off, is the default: in 16
+games it gained voting nothing measurable) it does instead:
 
 * from the front (the Hero behind the meeting point for its aim) it walks
   at the ball, facing its aim: the foot meets the ball sooner, the ball
@@ -230,9 +231,10 @@ class HeroParams:
     #: added to a pass's score when the receive point is within shoot_range_m of the goal (m)
     pass_shot_bonus_m: float = 2.0
     #: a ball faster than this (m/s) whose path passes within receive_lane_m of the Hero ahead of it is
-    #: one coming at it (:func:`ball_coming`; module docstring, "A ball rolling at the Hero"; lane 0: off)
+    #: one coming at it (:func:`ball_coming`; module docstring, "A ball rolling at the Hero"; lane 0: off,
+    #: the default: 0.5 m gained voting nothing measurable in 16 games, ``experiments/hero-60s-c74375e/``)
     receive_min_ball_speed_mps: float = 0.5
-    receive_lane_m: float = 0.5
+    receive_lane_m: float = 0.0
 
     def __post_init__(self) -> None:
         for name, v in vars(self).items():

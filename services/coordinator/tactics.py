@@ -150,6 +150,10 @@ class TacticsParams:
     hero_contact_slows: bool = True
     #: a formation player this near the ball (or its rest point) never walks toward it (:func:`keep_off_ball`)
     keep_off_ball_m: float = 2.6
+    #: near a rolling ball, a formation player also keeps off its rest point however far and off where it
+    #: would meet it (:func:`keep_off_ball`); off: no measurable gain for voting in 16 games, and it took
+    #: the no-comm team's accidental Heroes away (``experiments/hero-60s-c74375e/``)
+    keep_off_ball_path: bool = False
     #: voting: a field player whose own vote names itself while the team elects another holds still,
     #: facing the ball, for up to this long (s) instead of walking to its slot (:meth:`Tactician.step`,
     #: "the understudy"); 0: never
@@ -163,8 +167,9 @@ class TacticsParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
-        if not isinstance(self.hero_contact_slows, bool):
-            raise ValueError(f"hero_contact_slows must be a bool, got {self.hero_contact_slows!r}")
+        for name in ("hero_contact_slows", "keep_off_ball_path"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.cycle_s <= 0.0 or self.delivery_cycles < 0:
             raise ValueError("cycle_s must be > 0 and delivery_cycles >= 0")
 
@@ -265,16 +270,19 @@ def keep_off_ball(
     (``k`` the ball's speed decay, :class:`~services.coordinator.hero_behaviour.HeroParams`),
     the walk's component toward that point is removed: the ball is the
     Hero's, and a player walking at it (to a slot beyond it, or backing away
-    along the path of a ball rolling at it) would be a second Hero. Near the
-    ball, so is one following it to where it stops however far that is, or
-    cutting across to where it would meet the rolling ball walking at
-    ``p.behaviour.max_speed`` (:func:`shared.ball_roll.meeting_points`): in traced games most
+    along the path of a ball rolling at it) would be a second Hero.
+
+    With ``p.keep_off_ball_path``, near the ball so is one following it to
+    where it stops however far that is, or cutting across to where it would
+    meet the rolling ball walking at ``p.behaviour.max_speed``
+    (:func:`shared.ball_roll.meeting_points`): in the traces of 6a97095 most
     second Heroes were formation players within 2 m of a rolling ball
-    walking toward its rest point, more than ``keep_off_ball_m`` away.
+    walking toward its rest point, more than ``keep_off_ball_m`` away. Off
+    by default: in 16 games it gained voting nothing measurable.
     """
     k = p.hero.ball_decay_per_s
     rest = (ball[0] + ball_velocity[0] / k, ball[1] + ball_velocity[1] / k)
-    near_ball = math.hypot(ball[0] - pose.x, ball[1] - pose.y) < p.keep_off_ball_m
+    near_ball = p.keep_off_ball_path and math.hypot(ball[0] - pose.x, ball[1] - pose.y) < p.keep_off_ball_m
     points = [ball, rest]
     if near_ball and math.hypot(*ball_velocity) > 0.0:
         (mx, my), = ball_roll.meeting_points(np.asarray([[pose.x, pose.y]]), np.asarray(ball),
