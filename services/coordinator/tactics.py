@@ -291,9 +291,10 @@ def keep_off_ball(
         points.append((float(mx), float(my)))
     caps = [(x, y, 0.0) for x, y in points
             if near_ball or math.hypot(x - pose.x, y - pose.y) < p.keep_off_ball_m]
-    # Cutting one component can bring back another: with the path's caps, repeat the cuts (they
-    # converge) until all hold; without, one pass, as measured in every experiment before session 14.
-    for _ in range(8 if p.keep_off_ball_path else 1):
+    if not p.keep_off_ball_path:  # one pass of cuts, as measured in every experiment before session 14
+        return _cap_closing(pose, walk, caps)
+    # Cutting one component can bring back another: repeat the cuts (they converge) until all hold.
+    for _ in range(8):
         capped = _cap_closing(pose, walk, caps)
         if np.allclose(capped, walk, atol=1e-9):
             break
