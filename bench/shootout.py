@@ -54,6 +54,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from bench.inprocess import BALL_COV, CYCLE_S, apply_action, perfect_view
 from deploy.cli import tactic_overrides
 from deploy.evaluation import free_roll_shot
 from services.coordinator.formation import FormationKind, make_formation
@@ -62,13 +63,9 @@ from services.simulator.world import AgentState, World, WorldParams
 from services.tracker.ball import BallModel, TrackerInputError
 from services.tracker.prediction import predict_ball
 from shared.config import load
-from shared.field import SIMSPARK_FIELD, mirror_point
-from shared.schemas import AgentId, BallEstimate, Percept, PlayerEstimate, Pose, WorldModel
+from shared.field import SIMSPARK_FIELD
 from shared.team_message import Role
 
-CYCLE_S = 0.02
-#: the tracker's covariance of a ball seen well (x, y, vx, vy), for the goalie's prediction
-_BALL_COV = tuple(np.diag([0.01**2, 0.01**2, 0.05**2, 0.05**2]).ravel())
 ATTACKER = ("left", 9)
 GOALIE = ("right", 1)
 
@@ -83,46 +80,23 @@ class Trial:
     attacker_falls: int
 
 
-def _in_frame(side: str, x: float, y: float) -> tuple[float, float]:
-    """A global point or vector (x, y) in ``side``'s team frame (the right's is the global one mirrored)."""
-    return (x, y) if side == "left" else mirror_point(x, y)
-
-
 def _decide(world: World, a: AgentState, role: Role, cycle: int, params: TacticsParams,
             players: int) -> Any:
     field = SIMSPARK_FIELD.in_team_frame(a.side)
-    me = AgentId("Left" if a.side == "left" else "Right", a.unum, a.side)
-    x, y, theta = a.team_pose()
-    percept = Percept(me, cycle, cycle * CYCLE_S, cycle * CYCLE_S, "PlayOn", acc_mps2=a.acc_body())
-    pose = Pose(me, cycle, x, y, theta, confidence=1.0)
-    (bx, by), (bvx, bvy) = _in_frame(a.side, world.ball.x, world.ball.y), _in_frame(a.side, world.ball.vx, world.ball.vy)
-    others = []
-    for o in world.agents.values():
-        if o is a:
-            continue
-        (ox, oy), (vx, vy) = _in_frame(a.side, o.x, o.y), _in_frame(a.side, o.vx, o.vy)
-        others.append(PlayerEstimate("Left" if o.side == "left" else "Right", o.unum, o.side == a.side, ox, oy, vx, vy))
-    world_model = WorldModel(me, cycle, ball=BallEstimate(bx, by, bvx, bvy, cov=_BALL_COV, age_s=0.0, seen=True),
-                             players=others)
+    percept, pose, world_model = perfect_view(world, a, cycle)
     target = None
     prediction = None
     if role == Role.GOALIE:
-        target = tuple(make_formation(FormationKind.DEFEND, (bx, by), field, players, params.formation).targets[0])
+        ball = world_model.ball
+        target = tuple(make_formation(FormationKind.DEFEND, (ball.x, ball.y), field, players,
+                                      params.formation).targets[0])
         try:
-            prediction = predict_ball(np.array([bx, by, bvx, bvy]), np.array(_BALL_COV).reshape(4, 4), BallModel(),
-                                      field)
+            prediction = predict_ball(np.array([ball.x, ball.y, ball.vx, ball.vy]),
+                                      np.array(BALL_COV).reshape(4, 4), BallModel(), field)
         except TrackerInputError:
             prediction = None
-    return decide_action(me, field, percept, pose, world_model, role, target, prediction, params, players=players)
-
-
-def _apply(world: World, a: AgentState, action) -> None:
-    if action.get_up:
-        world.command_get_up(a.side, a.unum)
-    if action.kick is not None:
-        world.command_kick(a.side, a.unum, *action.kick)
-    elif action.walk is not None:
-        world.command_walk(a.side, a.unum, *action.walk)
+    return decide_action(percept.agent, field, percept, pose, world_model, role, target, prediction, params,
+                         players=players)
 
 
 def run_trial(seed: int, defenders: int, seconds: float, attack: TacticsParams, defence: TacticsParams,
@@ -156,7 +130,7 @@ def run_trial(seed: int, defenders: int, seconds: float, attack: TacticsParams, 
     outcome = "timeout"
     for cycle in range(1, cycles + 1):
         for key, a in world.agents.items():
-            _apply(world, a, _decide(world, a, roles[key], cycle, attack if a.side == "left" else defence, 11))
+            apply_action(world, a, _decide(world, a, roles[key], cycle, attack if a.side == "left" else defence, 11))
         for e in world.step(CYCLE_S):
             if e.kind == "fall" and (e.side, e.unum) == ATTACKER:
                 falls += 1

@@ -28,6 +28,7 @@ BENCHES = {
     "hero": "bench.hero",
     "hero_replay": "bench.hero_replay",
     "shootout": "bench.shootout",
+    "scenarios": "bench.scenarios",
 }
 
 

@@ -61,6 +61,7 @@ again after each (at a corner the edge wins: a slot may end nearer).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field as dataclass_field
 from enum import StrEnum
@@ -348,6 +349,14 @@ def _clear_ball(xy: np.ndarray, bx: float, by: float, clearance: float) -> bool:
     return True
 
 
+@functools.lru_cache(maxsize=32)
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The index pairs (i < j) of ``n`` slots (cached: the formation is recomputed every cycle)."""
+    i, j = np.triu_indices(n, k=1)
+    i.flags.writeable = j.flags.writeable = False
+    return i, j
+
+
 def _separate(xy: np.ndarray, min_sep: float) -> bool:
     """In place, one relaxation step: every pair nearer than ``min_sep`` moves apart by half the deficit each.
 
@@ -357,7 +366,7 @@ def _separate(xy: np.ndarray, min_sep: float) -> bool:
     """
     diff = xy[:, None, :] - xy[None, :, :]  # i - j
     dist = np.hypot(diff[..., 0], diff[..., 1])
-    i, j = np.triu_indices(len(xy), k=1)
+    i, j = _pairs(len(xy))
     near = dist[i, j] < min_sep
     if not np.any(near):
         return False
