@@ -62,12 +62,18 @@ Output (JSON, last line of stdout): ``hero`` (the tested team's
 cycles), ``by_kind`` (the same per roll kind), ``per_trial`` (the one-Hero
 fraction of each trial, in seed order, for pairing runs by hand),
 ``opponent_hero``, ``trial_sd``, ``messages_heard`` (team messages the
-tested team's agents decoded) and the arguments.
+tested team's agents decoded), ``first_touch`` (a change that makes the
+figure look better by walking at the ball for show would not get there
+sooner: ``ours_first_fraction``, the share of trials in which a player of
+the tested team reached the rolled ball, within the rule's ``contact_m``,
+before any opponent, ties half; ``median_s``, its median time from the
+roll; ``untouched``, trials nobody reached it in) and the arguments.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -191,12 +197,16 @@ def _step_agent(world: World, ag: _Agent, cycle: int, heard: list, utterances: l
 @dataclass(frozen=True)
 class TrialResult:
     """One trial: its roll ``kind``, the tested team's one-Hero fraction over its ``cycles`` scored cycles,
-    and the team messages its agents decoded (``heard``; 0 in ``no-comm``)."""
+    the team messages its agents decoded (``heard``; 0 in ``no-comm``) and when each side first reached
+    the ball (``first_touch_s``)."""
 
     kind: str
     single_hero_fraction: float | None
     cycles: int
     heard: int
+    #: seconds from the roll until a standing player of each side first came within the rule's contact_m of
+    #: the ball (None: not within the trial)
+    first_touch_s: dict[str, float | None] = dataclasses.field(default_factory=dict)
 
 
 def run_trial(seed: int, kind: str, seconds: float, settle_s: float, profile: Profile, opponent: Profile,
@@ -220,6 +230,7 @@ def run_trial(seed: int, kind: str, seconds: float, settle_s: float, profile: Pr
     settle = int(round(settle_s / CYCLE_S))
     total = settle + int(round(seconds / CYCLE_S))
     before = (evaluator.hero_cycles["left"], evaluator.single_hero_cycles["left"])
+    touch: dict[str, float | None] = {"left": None, "right": None}
     for cycle in range(1, total + 1):
         if cycle <= settle:
             world.set_ball(*ball)
@@ -246,6 +257,10 @@ def run_trial(seed: int, kind: str, seconds: float, settle_s: float, profile: Pr
             b = world.ball
             if abs(b.x) > field.half_length or abs(b.y) > field.half_width:
                 break
+            for a in world.agents.values():
+                if touch.get(a.side) is None and not a.fallen \
+                        and math.hypot(a.x - b.x, a.y - b.y) <= evaluator.hero_rule.contact_m:
+                    touch[a.side] = round((cycle - settle) * CYCLE_S, 2)
             if isinstance(evaluator, TracingEvaluator):
                 # The trace's "elected" and "by_agent": here each agent's own belief, not the observer's.
                 for side, team in TEAM_NAMES.items():
@@ -255,7 +270,7 @@ def run_trial(seed: int, kind: str, seconds: float, settle_s: float, profile: Pr
     n = evaluator.hero_cycles["left"] - before[0]
     single = evaluator.single_hero_cycles["left"] - before[1]
     heard = sum(ag.channel.decoded for ag in agents if ag.side == "left" and ag.channel is not None)
-    return TrialResult(kind, round(single / n, 5) if n else None, n, heard)
+    return TrialResult(kind, round(single / n, 5) if n else None, n, heard, touch)
 
 
 def run_scenarios(trials: int, seed: int = 0, kind: str = "mixed", seconds: float = 4.0, settle_s: float = 1.5,
@@ -304,8 +319,26 @@ def run_scenarios(trials: int, seed: int = 0, kind: str = "mixed", seconds: floa
         "opponent_hero": overall.hero_summary("right"),
         "per_trial": [r.single_hero_fraction for r in results],
         "messages_heard": sum(r.heard for r in results),
+        "first_touch": _first_touch(results),
         "trial_sd": round(statistics.stdev(fractions), 4) if len(fractions) > 1 else None,
     }
+
+
+def _first_touch(results: Sequence[TrialResult]) -> dict[str, Any]:
+    """Who reached the rolled ball first: the tested team's share of the trials (a tie counts half), the
+    median seconds it took when it did, and the trials nobody reached it."""
+    ours = [r.first_touch_s.get("left") for r in results]
+    theirs = [r.first_touch_s.get("right") for r in results]
+    first = 0.0
+    for a, b in zip(ours, theirs):
+        if a is not None and (b is None or a < b):
+            first += 1.0
+        elif a is not None and a == b:
+            first += 0.5
+    reached = [a for a in ours if a is not None]
+    return {"ours_first_fraction": round(first / len(results), 4) if results else None,
+            "median_s": statistics.median(reached) if reached else None,
+            "untouched": sum(a is None and b is None for a, b in zip(ours, theirs))}
 
 
 _COUNTERS = ("hero_cycles", "single_hero_cycles", "no_hero_cycles", "near_ball_sum", "single_hero_cycles_variant",
@@ -390,7 +423,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if args.variant:
         var = run_scenarios(params=_params([*args.tactic, *args.variant], "--variant"), **common)
         out["variant"] = {"tactic": list(args.variant), "hero": var["hero"], "by_kind": var["by_kind"],
-                          "per_trial": var["per_trial"]}
+                          "per_trial": var["per_trial"], "first_touch": var["first_touch"]}
         out["paired"] = paired(out["per_trial"], var["per_trial"])
     print(json.dumps(out))
     return out

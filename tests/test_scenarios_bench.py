@@ -61,6 +61,20 @@ def test_a_pass_rolls_at_a_teammate_and_stops_near_it():
     assert _roll(world, "pass", np.random.default_rng(0), k)[2] == "loose"
 
 
+def test_first_touch_says_which_team_reached_the_ball_first_and_how_soon():
+    from bench.scenarios import TrialResult, _first_touch
+    trials = [TrialResult("pass", 1.0, 10, 0, {"left": 0.5, "right": 1.0}),
+              TrialResult("pass", 1.0, 10, 0, {"left": 1.5, "right": 0.4}),
+              TrialResult("loose", 1.0, 10, 0, {"left": 0.8, "right": 0.8}),
+              TrialResult("loose", 1.0, 10, 0, {"left": None, "right": None})]
+    assert _first_touch(trials) == {"ours_first_fraction": 0.375, "median_s": 0.8, "untouched": 1}
+    # in a trial: the rolled ball reached within the rule's contact radius, in seconds after the roll
+    t = run_trial(0, "pass", 3.0, 0.4, Profile.VOTING, Profile.VOTING, TacticsParams(), TacticsParams(),
+                  GameEvaluator())
+    assert set(t.first_touch_s) == {"left", "right"}
+    assert any(v is not None and 0.0 < v <= 3.0 for v in t.first_touch_s.values())
+
+
 def test_paired_differences_count_wins_and_losses():
     out = paired([0.9, 0.8, None, 1.0], [1.0, 0.7, 0.5, 1.0])
     assert out["trials"] == 3 and out["won"] == 1 and out["lost"] == 1 and out["tied"] == 1

@@ -130,6 +130,19 @@ games it gained voting nothing measurable) it does instead:
   stops, behind it, when the ball has passed. A ball that stops short of
   that is gone round as any other.
 
+Meeting the ball where the Hero stands. The approach's waypoints are
+placed about the meeting point, ``clear_radius_m`` beside it or
+``approach_behind_m`` behind it; when the ball rolls toward the Hero and
+that point is within half a metre or so, those waypoints lie at 45-90
+degrees from the ball, and the Hero steps aside or back while the ball
+closes in (in the in-process scenarios of ``bench scenarios``, most of
+the cycles without a Hero were this). With ``meet_radius_m`` > 0, a ball
+faster than ``receive_min_ball_speed_mps`` rolling toward the Hero
+(the Hero ahead of it along its velocity) whose meeting point lies within
+``meet_radius_m`` of the Hero is met instead, from either side: the Hero
+walks at the ball, facing its aim, and the ball stops against it. The
+approach then takes over round a ball that lies still or nearly so.
+
 The shot
 --------
 A full kick slows by ``k`` per metre rolled (``dv/dx = -k``): from 6 m/s it
@@ -235,6 +248,9 @@ class HeroParams:
     #: the default: 0.5 m gained voting nothing measurable in 16 games, ``experiments/hero-60s-c74375e/``)
     receive_min_ball_speed_mps: float = 0.5
     receive_lane_m: float = 0.0
+    #: a ball faster than receive_min_ball_speed_mps rolling toward the Hero, its intercept point within this
+    #: of the Hero (m), is met: the Hero walks at the ball (0: off; module docstring, "A ball rolling at the Hero")
+    meet_radius_m: float = 0.0
 
     def __post_init__(self) -> None:
         for name, v in vars(self).items():
@@ -623,6 +639,12 @@ def hero_action(
             wx = rx - p.approach_behind_m * math.cos(aim_rest) - side * p.clear_radius_m * dy
             wy = ry - p.approach_behind_m * math.sin(aim_rest) + side * p.clear_radius_m * dx
             return Action(agent, cycle, walk=walk_to(pose, wx, wy, aim_rest, b), head=head)
+
+    # The ball arrives where the Hero stands: meet it (module docstring).
+    if p.meet_radius_m > 0.0 and speed > p.receive_min_ball_speed_mps \
+            and (pose.x - ball[0]) * ball_velocity[0] + (pose.y - ball[1]) * ball_velocity[1] > 0.0 \
+            and math.hypot(bx - pose.x, by - pose.y) < p.meet_radius_m:
+        return Action(agent, cycle, walk=walk_to(pose, ball[0], ball[1], aim, b), head=head)
 
     # Approach: beside the ball when in front of it, then diagonally behind it, then the approach point
     # (each waypoint lies in the next stage, so the walk always progresses).
