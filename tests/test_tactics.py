@@ -696,7 +696,8 @@ def test_a_ball_rolling_past_the_hero_from_behind_is_followed_beside_its_path():
     assert old[0] < 0.0
 
 
-MEET = dataclasses.replace(P, hero=dataclasses.replace(P.hero, meet_radius_m=0.8))
+MEET = P  # meeting the ball is the default (hero.meet_radius_m = 0.8)
+NO_MEET = dataclasses.replace(P, hero=dataclasses.replace(P.hero, meet_radius_m=0.0))
 
 
 def test_a_ball_arriving_where_the_hero_stands_is_met_from_either_side():
@@ -707,8 +708,8 @@ def test_a_ball_arriving_where_the_hero_stands_is_met_from_either_side():
     b = world(me, (-1.4, 0.3), vx=1.6, vy=-0.3)
     v = field_velocity(p, decide_action(me, FIELD, percept(me), p, b, Role.HERO, None, params=MEET).walk)
     assert angle_between(v, (-1.4, 0.3)) < 0.35 and np.hypot(*v) > 0.2
-    old = field_velocity(p, decide_action(me, FIELD, percept(me), p, b, Role.HERO, None).walk)
-    assert angle_between(old, (-1.4, 0.3)) > 0.6  # off (the default): aside, toward a point beside it
+    old = field_velocity(p, decide_action(me, FIELD, percept(me), p, b, Role.HERO, None, params=NO_MEET).walk)
+    assert angle_between(old, (-1.4, 0.3)) > 0.6  # off: aside, toward a point beside it (before session 15)
     # Behind a ball coming from the opponent side: the same.
     p = pose(me, 0.0, 0.0, 0.0)
     b = world(me, (1.6, -0.2), vx=-1.8, vy=0.2)
@@ -718,7 +719,7 @@ def test_a_ball_arriving_where_the_hero_stands_is_met_from_either_side():
     for ball, vx in (((0.8, 0.0), 1.5), ((3.0, 0.0), -0.8)):
         b = world(me, ball, vx=vx)
         a_meet = decide_action(me, FIELD, percept(me), p, b, Role.HERO, None, params=MEET)
-        assert a_meet == decide_action(me, FIELD, percept(me), p, b, Role.HERO, None)
+        assert a_meet == decide_action(me, FIELD, percept(me), p, b, Role.HERO, None, params=NO_MEET)
 
 
 def test_ball_coming_needs_a_rolling_ball_whose_path_passes_near_the_player_ahead_of_it():

@@ -136,7 +136,8 @@ placed about the meeting point, ``clear_radius_m`` beside it or
 that point is within half a metre or so, those waypoints lie at 45-90
 degrees from the ball, and the Hero steps aside or back while the ball
 closes in (in the in-process scenarios of ``bench scenarios``, most of
-the cycles without a Hero were this). With ``meet_radius_m`` > 0, a ball
+the cycles without a Hero were this). With ``meet_radius_m`` > 0 (0.8 m
+by default; 0 is the approach alone, as before session 15), a ball
 faster than ``receive_min_ball_speed_mps`` rolling toward the Hero
 (the Hero ahead of it along its velocity) whose meeting point lies within
 ``meet_radius_m`` of the Hero is met instead, from either side: the Hero
@@ -250,7 +251,7 @@ class HeroParams:
     receive_lane_m: float = 0.0
     #: a ball faster than receive_min_ball_speed_mps rolling toward the Hero, its intercept point within this
     #: of the Hero (m), is met: the Hero walks at the ball (0: off; module docstring, "A ball rolling at the Hero")
-    meet_radius_m: float = 0.0
+    meet_radius_m: float = 0.8
 
     def __post_init__(self) -> None:
         for name, v in vars(self).items():
