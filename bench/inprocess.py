@@ -12,9 +12,14 @@ business.
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
+from deploy.cli import tactic_overrides
+from services.coordinator.tactics import TacticsParams
 from services.simulator.world import AgentState, World
+from shared.config import load
 from shared.field import mirror_point
 from shared.schemas import (
     Action, AgentId, AgentTruth, BallEstimate, GroundTruth, Percept, PlayerEstimate, Pose, WorldModel,
@@ -83,3 +88,10 @@ def ground_truth(world: World, cycle: int, play_mode: str = "PlayOn") -> GroundT
     t = cycle * CYCLE_S
     return GroundTruth(cycle=cycle, sim_time_s=t, game_time_s=t, play_mode=play_mode, ball=(b.x, b.y, b.z),
                        ball_velocity=(b.vx, b.vy, b.vz), agents=agents)
+
+
+def tactics_params(overrides: Sequence[str], what: str) -> TacticsParams:
+    """:class:`TacticsParams` from ``KEY=VALUE`` overrides (``--tactic``); a bad key or value is a
+    :class:`~shared.config.ConfigError` naming it and ``what`` (the option)."""
+    values = tactic_overrides(list(overrides), what)
+    return load(TacticsParams, values.get("tactics", {}), prefix="tactics.")

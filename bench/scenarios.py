@@ -84,15 +84,15 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from bench.inprocess import CYCLE_S, TEAM_NAMES, agent_id, apply_action, ground_truth, in_frame, perfect_view
-from deploy.cli import tactic_overrides
+from bench.inprocess import (
+    CYCLE_S, TEAM_NAMES, agent_id, apply_action, ground_truth, in_frame, perfect_view, tactics_params,
+)
 from deploy.evaluation import GameEvaluator, TracingEvaluator, write_trace_line
 from services.channel_emulator.rules import ChannelRules, Listener, Utterance
 from services.coordinator.formation import FormationSelector, make_formation
 from services.coordinator.tactics import Profile, TacticsParams, Tactician, is_fallen
 from services.coordinator.team_channel import TeamChannelAgent
 from services.simulator.world import World, WorldParams
-from shared.config import load
 from shared.field import SIMSPARK_FIELD, FieldModel
 from shared.schemas import Hear, TeamAgreement
 from shared.team_message import Role
@@ -385,11 +385,6 @@ def paired(base: Sequence[float | None], variant: Sequence[float | None]) -> dic
             "tied": sum(abs(d) <= 1e-9 for d in diffs)}
 
 
-def _params(overrides: Sequence[str], what: str) -> TacticsParams:
-    values = tactic_overrides(list(overrides), what)
-    return load(TacticsParams, values.get("tactics", {}), prefix="tactics.")
-
-
 def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p = argparse.ArgumentParser(prog="apollo3d bench scenarios", description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=40)
@@ -416,12 +411,12 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
         p.error("--jobs must be at least 1")
     common = dict(trials=args.trials, seed=args.seed, kind=args.kind, seconds=args.seconds, settle_s=args.settle_s,
                   profile=args.profile, opponent=args.opponent_profile,
-                  opponent_params=_params(args.opponent_tactic, "--opponent-tactic"), players=args.players,
+                  opponent_params=tactics_params(args.opponent_tactic, "--opponent-tactic"), players=args.players,
                   jobs=args.jobs)
-    out = run_scenarios(params=_params(args.tactic, "--tactic"), trace=args.trace, **common)
+    out = run_scenarios(params=tactics_params(args.tactic, "--tactic"), trace=args.trace, **common)
     out["tactic"], out["opponent_tactic"] = list(args.tactic), list(args.opponent_tactic)
     if args.variant:
-        var = run_scenarios(params=_params([*args.tactic, *args.variant], "--variant"), **common)
+        var = run_scenarios(params=tactics_params([*args.tactic, *args.variant], "--variant"), **common)
         out["variant"] = {"tactic": list(args.variant), "hero": var["hero"], "by_kind": var["by_kind"],
                           "per_trial": var["per_trial"], "first_touch": var["first_touch"]}
         out["paired"] = paired(out["per_trial"], var["per_trial"])

@@ -54,15 +54,13 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from bench.inprocess import BALL_COV, CYCLE_S, apply_action, perfect_view
-from deploy.cli import tactic_overrides
+from bench.inprocess import BALL_COV, CYCLE_S, apply_action, perfect_view, tactics_params
 from deploy.evaluation import free_roll_shot
 from services.coordinator.formation import FormationKind, make_formation
 from services.coordinator.tactics import TacticsParams, decide_action
 from services.simulator.world import AgentState, World, WorldParams
 from services.tracker.ball import BallModel, TrackerInputError
 from services.tracker.prediction import predict_ball
-from shared.config import load
 from shared.field import SIMSPARK_FIELD
 from shared.team_message import Role
 
@@ -183,11 +181,6 @@ def run_shootout(trials: int, seed: int = 0, defenders: int = 1, seconds: float 
     }
 
 
-def _params(overrides: Sequence[str], what: str) -> TacticsParams:
-    values = tactic_overrides(list(overrides), what)
-    return load(TacticsParams, values.get("tactics", {}), prefix="tactics.")
-
-
 def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p = argparse.ArgumentParser(prog="apollo3d bench shootout", description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=100)
@@ -202,7 +195,7 @@ def run(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--json", action="store_true", help="(the output is always JSON)")
     args = p.parse_args(list(argv) if argv is not None else None)
     out = run_shootout(args.trials, args.seed, args.defenders, args.seconds,
-                       _params(args.tactic, "--tactic"), _params(args.opponent_tactic, "--opponent-tactic"),
+                       tactics_params(args.tactic, "--tactic"), tactics_params(args.opponent_tactic, "--opponent-tactic"),
                        args.possession)
     out["tactic"], out["opponent_tactic"] = list(args.tactic), list(args.opponent_tactic)
     print(json.dumps(out))
