@@ -96,6 +96,7 @@ from services.simulator.world import World, WorldParams
 from shared.field import SIMSPARK_FIELD, FieldModel
 from shared.schemas import Hear, TeamAgreement
 from shared.team_message import Role
+from shared.turn_taking import TurnSchedule
 
 KINDS = ("pass", "loose")
 #: sd of the players' start around their slots (m)
@@ -124,7 +125,8 @@ def _team(side: str, players: int, profile: Profile, params: TacticsParams, fiel
     out = []
     for unum in range(1, players + 1):
         me = agent_id(side, unum)
-        channel = None if profile == Profile.NO_COMM else TeamChannelAgent(team_field, me)
+        # One slot per player, as the coordinator service schedules it: a team of 7 speaks every 14 cycles.
+        channel = None if profile == Profile.NO_COMM else TeamChannelAgent(team_field, me, TurnSchedule(players))
         out.append(_Agent(side, unum, Tactician(me, team_field, players, profile, params), channel))
     return out
 
