@@ -22,7 +22,7 @@ from services.simulator.world import AgentState, World
 from shared.config import load
 from shared.field import mirror_point
 from shared.schemas import (
-    Action, AgentId, AgentTruth, BallEstimate, GroundTruth, Percept, PlayerEstimate, Pose, WorldModel,
+    Action, AgentId, BallEstimate, GroundTruth, Percept, PlayerEstimate, Pose, WorldModel,
 )
 
 #: the server's cycle (s)
@@ -80,14 +80,9 @@ def apply_action(world: World, a: AgentState, action: Action) -> None:
 
 
 def ground_truth(world: World, cycle: int, play_mode: str = "PlayOn") -> GroundTruth:
-    """The world as the embedded server publishes it for ``cycle`` (global frame), for the evaluation."""
-    b = world.ball
-    agents = [AgentTruth(team=TEAM_NAMES[a.side], side=a.side, unum=a.unum, x=a.x, y=a.y, theta=a.theta,
-                         head_pan=a.head_pan, head_tilt=a.head_tilt, fallen=a.fallen, vx=a.vx, vy=a.vy)
-              for a in world.agents.values()]
+    """The world as the embedded server publishes it for ``cycle`` (:meth:`World.ground_truth`)."""
     t = cycle * CYCLE_S
-    return GroundTruth(cycle=cycle, sim_time_s=t, game_time_s=t, play_mode=play_mode, ball=(b.x, b.y, b.z),
-                       ball_velocity=(b.vx, b.vy, b.vz), agents=agents)
+    return world.ground_truth(cycle, t, t, play_mode, TEAM_NAMES)
 
 
 def tactics_params(overrides: Sequence[str], what: str) -> TacticsParams:

@@ -53,7 +53,7 @@ from shared import keys
 from shared.field import FieldModel, field_by_name
 from shared.framing import FrameError, read_frame, write_frame
 from shared.robots import NAO
-from shared.schemas import AgentTruth, GameClock, GroundTruth
+from shared.schemas import GameClock
 from shared.service import Service
 from shared.sexpr import SExprError, parse
 
@@ -468,35 +468,8 @@ class SimulatorService(Service):
         self.gauges["cycle"] = float(self.cycle)
         if self.truth_pub is None:
             return
-        b = self.world.ball
-        agents = []
-        for (side, unum), a in sorted(self.world.agents.items()):
-            agents.append(
-                AgentTruth(
-                    team=self.team_names.get(side, side),
-                    side=side,
-                    unum=unum,
-                    x=a.x,
-                    y=a.y,
-                    theta=a.theta,
-                    head_pan=a.head_pan,
-                    head_tilt=a.head_tilt,
-                    fallen=a.fallen,
-                    vx=a.vx,
-                    vy=a.vy,
-                )
-            )
-        self.truth_pub.put(
-            GroundTruth(
-                cycle=self.cycle,
-                sim_time_s=sim_t,
-                game_time_s=ref.game_time_s,
-                play_mode=ref.play_mode,
-                ball=(b.x, b.y, b.z),
-                ball_velocity=(b.vx, b.vy, b.vz),
-                agents=agents,
-            )
-        )
+        self.truth_pub.put(self.world.ground_truth(self.cycle, sim_t, ref.game_time_s, ref.play_mode,
+                                                   self.team_names))
 
     # --- monitor / trainer -----------------------------------------------------------------
     async def _serve_monitor(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:

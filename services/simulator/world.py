@@ -86,6 +86,7 @@ import numpy as np
 
 from shared.field import FieldModel, wrap_angle
 from shared.robots import NAO
+from shared.schemas import AgentTruth, GroundTruth
 
 __all__ = [
     "SIDES",
@@ -592,6 +593,19 @@ class World:
         return low and p.kick_reach_min_m <= fx <= p.kick_reach_max_m and abs(fy) <= p.kick_reach_lateral_m
 
     # --- the step -------------------------------------------------------------------
+    def ground_truth(self, cycle: int, sim_time_s: float, game_time_s: float, play_mode: str,
+                     team_names: dict[str, str]) -> GroundTruth:
+        """The world's state for the evaluation (global frame): the ball and every agent, by (side, unum).
+
+        ``team_names`` per side (a side without a name is named by the side).
+        """
+        b = self.ball
+        agents = [AgentTruth(team=team_names.get(side, side), side=side, unum=unum, x=a.x, y=a.y, theta=a.theta,
+                             head_pan=a.head_pan, head_tilt=a.head_tilt, fallen=a.fallen, vx=a.vx, vy=a.vy)
+                  for (side, unum), a in sorted(self.agents.items())]
+        return GroundTruth(cycle=cycle, sim_time_s=sim_time_s, game_time_s=game_time_s, play_mode=play_mode,
+                           ball=(b.x, b.y, b.z), ball_velocity=(b.vx, b.vy, b.vz), agents=agents)
+
     def step(self, dt: float = 0.02) -> list[WorldEvent]:
         """Advance the world by ``dt`` seconds; the events of this step, in order."""
         if not (math.isfinite(dt) and dt > 0.0):
