@@ -1,0 +1,4 @@
+"""The T1 motion core: the robot's kinematics read from rcsssmj's MJCF
+(:mod:`.t1_model`), the server's physics offline (:mod:`.offline`), leg
+inverse kinematics (:mod:`.ik`), and the walking-pattern generator
+(:mod:`.preview`, :mod:`.walk`)."""
