@@ -201,3 +201,22 @@ def load_t1() -> T1Model:
         total_mass=float(m.body_subtreemass[torso]),
         torso_height=float(d.xpos[torso][2] - sole_z),
     )
+
+
+def com_in_torso(q: dict[str, float]) -> np.ndarray:
+    """The whole robot's centre of mass in the torso frame (m) with the joints
+    of the named actuators at ``q`` (rad), the others at 0 (start-up only:
+    it runs MuJoCo's kinematics once)."""
+    mujoco, _ = _require_mujoco()
+    m = robot_mjmodel()
+    d = mujoco.MjData(m)
+    for name, angle in q.items():
+        a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name + "_pos")
+        if a < 0:
+            raise ValueError(f"{name!r} is not a T1 actuator")
+        d.qpos[m.jnt_qposadr[int(m.actuator_trnid[a, 0])]] = angle
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "torso")
+    R = d.xmat[torso].reshape(3, 3)
+    return R.T @ (d.subtree_com[torso] - d.xpos[torso])
