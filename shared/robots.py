@@ -119,8 +119,8 @@ NAO = RobotModel(
     name="nao",
     torso_height=0.385,
     neck_offset=(0.0, 0.0, 0.09),
-    pan_to_tilt=(0.0, 0.0, 0.0),
-    tilt_to_camera=(0.0, 0.0, 0.065),
+    pan_to_tilt=(0.0, 0.0, 0.06),
+    tilt_to_camera=(0.0, 0.0, 0.005),
     pan_joint="hj1",
     tilt_joint="hj2",
     # Positive hj2 lifts the Nao's camera in SimSpark (axis -y after the pan).

@@ -61,7 +61,10 @@ def test_global_localization_from_nothing():
     position, heading = errors(est, truth)
     assert position < 0.01 and heading < 0.1
     assert est.confidence >= 0.5 and not est.lost and est.vision_frames == 10
-    assert est.camera_height == pytest.approx(NAO.camera_height - 0.03, abs=0.006)
+    # within 1 cm: each frame also levels the torso from what it sees (observation.level_frame),
+    # and the server's calibration offset tilts the elevations a little, which costs the height
+    # a few millimetres (the position none)
+    assert est.camera_height == pytest.approx(NAO.camera_height - 0.03, abs=0.01)
     assert est.cov.shape == (3, 3) and np.all(np.linalg.eigvalsh(est.cov) > 0)
 
 

@@ -209,8 +209,9 @@ def test_cycle_uses_the_cycle_length():
 
 def test_imu_and_joints():
     p = _p(b"(GYR (n torso) (rt 1.5 -2 3))(ACC (n torso) (a 0.1 0.2 9.7))(HJ (n hj1) (ax 90))(HJ (n llj7) (ax -45.5))").percept
-    assert p.gyro_dps == (1.5, -2.0, 3.0)
-    assert p.acc_mps2 == (0.1, 0.2, 9.7)
+    # SimSpark's torso axes (x right, y forward, z up) turned into ours (x forward, y left, z up)
+    assert p.gyro_dps == (-2.0, -1.5, 3.0)
+    assert p.acc_mps2 == (0.2, -0.1, 9.7)
     assert p.joints_rad == {"hj1": rad(90), "llj7": rad(-45.5)}
 
 

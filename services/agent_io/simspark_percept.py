@@ -16,7 +16,10 @@ Units and conversions:
   the camera frame (h positive to the left, v positive up) -> the polar
   ``(d, radians(h), radians(v))``.
 * ``HJ ax`` degrees -> ``joints_rad`` radians. ``GYR rt`` stays deg/s,
-  ``ACC a`` m/s^2 (gravity included).
+  ``ACC a`` m/s^2 (gravity included). SimSpark reports both in the torso
+  body's own frame, in which the Nao faces +y: (x right, y forward, z up).
+  The Percept takes the project's torso frame (x forward, y left, z up), so
+  ``(x, y, z)`` on the wire becomes ``(y, -x, z)`` (:func:`torso_axes`).
 * ``(hear ...)`` keeps the direction in degrees (the schema's ``_deg``).
 * ``(ODO (p x y theta_deg))`` (the embedded server's walk odometry) ->
   ``odometry = (x, y, radians(theta))``.
@@ -51,7 +54,7 @@ from shared.schemas import (
 )
 from shared.sexpr import SExprError, dumps, parse
 
-__all__ = ["PerceptionError", "ParsedPerception", "parse_perception", "TRUTH_NAMES"]
+__all__ = ["PerceptionError", "ParsedPerception", "parse_perception", "torso_axes", "TRUTH_NAMES"]
 
 _DEG = math.pi / 180.0  # the same factor math.radians uses, so results are identical
 
@@ -210,6 +213,17 @@ def _sensor_vector(expr: list, tag: str) -> Optional[tuple[float, float, float]]
     return _numbers(_child(expr, tag), 3, tag)  # type: ignore[return-value]
 
 
+def torso_axes(vector: tuple[float, float, float]) -> tuple[float, float, float]:
+    """A SimSpark torso vector (x right, y forward, z up) -> the project's torso frame (x forward, y left, z up).
+
+    SimSpark's gyro and accelerometer read in the torso body's frame, in which
+    the Nao faces +y (the real server's walking recording: a forward lean
+    drives ``ACC`` y negative, a lean to the left drives x positive).
+    """
+    x, y, z = vector
+    return (y, -x, z)
+
+
 def _see(expr: list, truth: dict) -> Vision:
     landmarks: list[LandmarkSeen] = []
     players: list[PlayerSeen] = []
@@ -339,11 +353,11 @@ def parse_perception(
             elif head == "GYR":
                 vector = _sensor_vector(expr, "rt")
                 if vector is not None:
-                    gyro = vector
+                    gyro = torso_axes(vector)
             elif head == "ACC":
                 vector = _sensor_vector(expr, "a")
                 if vector is not None:
-                    acc = vector
+                    acc = torso_axes(vector)
             elif head == "hear":
                 heard.append(_hear(expr))
             elif head == "ODO":

@@ -71,6 +71,8 @@ class MotionNoise:
     still_theta: float = math.radians(0.05)
     moving_xy: float = 0.30
     moving_theta: float = math.radians(30.0)
+    #: the heading's random-walk rate of a moving body whose turn the gyroscope measures
+    gyro_theta: float = math.radians(3.0)
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():

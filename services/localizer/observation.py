@@ -53,7 +53,7 @@ goal line once the agent has been moved from one to the other.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property, lru_cache
 from typing import Sequence
 
@@ -61,7 +61,7 @@ import numpy as np
 
 from shared.vision_model import SIMSPARK_VISION_NOISE, VisionNoiseModel
 from shared.field import FieldModel
-from shared.geometry import polar_to_xyz
+from shared.geometry import polar_to_xyz, torso_rotation
 from shared.schemas import Vision
 
 __all__ = [
@@ -762,3 +762,96 @@ def frame_log_likelihood(
 ) -> FrameScore:
     """Score poses (n, 3) against one frame (compiles a :class:`FrameLikelihood` and calls it once)."""
     return FrameLikelihood(frame, geometry, settings, dz, dz_var)(poses, negative_lines=negative_lines)
+
+
+# --- the torso's tilt from the ground plane ----------------------------------------
+
+
+@dataclass(frozen=True)
+class LevelFit:
+    """What :func:`level_frame` found: the tilt correction (rad) about the torso's x (roll) and y
+    (pitch) axes, its covariance (2, 2), and how many observations it used."""
+
+    roll: float
+    pitch: float
+    cov: np.ndarray
+    n_used: int
+
+
+def level_frame(
+    frame: FrameObservations,
+    pivot: np.ndarray,
+    prior_sd: float,
+    dz: float = 0.0,
+    dz_sd: float = 0.05,
+    gate_sd: float = 4.0,
+    iterations: int = 3,
+) -> tuple[FrameObservations, LevelFit]:
+    """Correct the torso's roll and pitch from the frame itself: what is seen must lie at its known height.
+
+    The height of a body-frame point does not depend on the ground pose
+    ``(x, y, theta)``: a line point lies on the ground and a landmark at its
+    known height ``L_z``. A tilt error ``w = (a, b, 0)`` (rad, about the
+    body's x and y axes, right-handed) of the chain, rotating about the torso
+    centre ``pivot`` (3,), moves a point ``p`` to ``pivot + R(w) (p - pivot)``,
+    whose height is, to first order,
+
+        z' = z + a q_y - b q_x,        q = p - pivot,
+
+    so each observation gives one linear equation in ``(a, b, dz)``:
+    ``z + a q_y - b q_x + dz = L_z`` with variance ``Sigma_zz``. The
+    weighted least squares with the priors ``a, b ~ N(0, prior_sd^2)``
+    (the attitude filter's error) and ``dz ~ N(dz, dz_sd^2)`` (the camera's
+    height above the model) is solved ``iterations`` times, each about the
+    corrected points, dropping observations more than ``gate_sd`` sd (plus
+    1 cm) from the fit. The returned frame has every point and covariance
+    rotated by the correction and the camera pose with them; ``dz`` is left
+    to the pose estimate. Points spread in one direction only leave the
+    other tilt at its prior.
+    """
+    z_known = np.concatenate((frame.landmark_field[:, 2], np.zeros(frame.n_line_points)))
+    points = np.concatenate((frame.landmark_body, frame.line_body))
+    var = np.concatenate((frame.landmark_cov[:, 2, 2], frame.line_cov[:, 2, 2]))
+    n = len(points)
+    rotation = np.eye(3)
+    cov = np.eye(2) * prior_sd**2
+    if n < 2 or not prior_sd > 0.0:
+        return frame, LevelFit(0.0, 0.0, cov, 0)
+    pivot = np.asarray(pivot, dtype=float)
+    prior_info = np.diag([1.0 / prior_sd**2, 1.0 / prior_sd**2, 1.0 / dz_sd**2])
+    keep = np.ones(n, dtype=bool)
+    w_total = np.zeros(3)
+    info = prior_info
+    for _ in range(iterations):
+        q = (points - pivot) @ rotation.T
+        z = q[:, 2] + pivot[2]
+        jac = np.column_stack((q[:, 1], -q[:, 0], np.ones(n)))
+        resid = z_known - z  # what a, b, dz must add, about the current rotation
+        w = keep / var
+        info = prior_info + (jac * w[:, None]).T @ jac
+        # the priors are on the total correction, not on this iteration's step
+        rhs = (jac * w[:, None]).T @ resid - prior_info @ (w_total - np.array([0.0, 0.0, dz]))
+        step = np.linalg.solve(info, rhs)
+        w_total = w_total + step
+        a, b = w_total[0], w_total[1]
+        rotation = torso_rotation(a, b)
+        predicted = z + jac @ step
+        keep = np.abs(z_known - predicted) <= gate_sd * np.sqrt(var) + 0.01
+    a, b = float(w_total[0]), float(w_total[1])
+    cov = np.linalg.inv(info)[:2, :2]
+    k = frame.n_landmarks
+
+    def moved(p: np.ndarray) -> np.ndarray:
+        return (p - pivot) @ rotation.T + pivot
+
+    leveled = replace(
+        frame,
+        landmark_body=moved(frame.landmark_body),
+        landmark_cov=rotation @ frame.landmark_cov @ rotation.T,
+        line_body=moved(frame.line_body),
+        line_cov=rotation @ frame.line_cov @ rotation.T,
+        camera_position=moved(frame.camera_position),
+        camera_rotation=rotation @ frame.camera_rotation,
+    )
+    return leveled, LevelFit(a, b, cov, int(np.count_nonzero(keep[:k])) + int(np.count_nonzero(keep[k:])))
+

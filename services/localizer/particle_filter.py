@@ -69,7 +69,7 @@ import numpy as np
 from shared.field import SIMSPARK_FIELD, FieldModel
 from shared.attitude import AttitudeFilter
 from shared.platform import Platform
-from shared.geometry import camera_from_joints, camera_in_body
+from shared.geometry import camera_from_joints, camera_in_body, torso_rotation, torso_tilt_from_acc
 from shared.robots import NAO, RobotModel
 from shared.schemas import Percept
 from services.localizer.motion import (
@@ -90,6 +90,7 @@ from services.localizer.observation import (
     VisionNoiseModel,
     build_frame,
     camera_height_offset,
+    level_frame,
     field_geometry,
 )
 from services.localizer.refine import RefineSettings
@@ -198,6 +199,12 @@ class LocalizerParams:
     vouch_xy: float = 0.05
     vouch_theta: float = math.radians(1.0)
     cycle_s: float = 0.02
+    #: correct the attitude filter's torso roll and pitch with every vision frame, from the
+    #: heights of what it sees (observation.level_frame); off trusts the filter alone
+    level_frames: bool = True
+    #: without odometry, turn the pose by the gyroscope's rate about the vertical
+    #: (AttitudeFilter.turn_rate) and leave only MotionNoise.gyro_theta to the random walk
+    gyro_heading: bool = True
 
     def __post_init__(self) -> None:
         if self.n_particles < 10:
@@ -348,6 +355,7 @@ class Localizer:
         self._estimate: Optional[PoseEstimate] = None
         #: statistics of the last vision update, for tests and diagnostics
         self.last_update: dict = {}
+        self.last_level = None
         self.reset_global()
 
     # --- public API ----------------------------------------------------------------------
@@ -396,6 +404,7 @@ class Localizer:
         )
         self._weights = np.full(n, 1.0 / n)
         self._diffusion_var = (0.0, 0.0)
+        self._pending_turn = 0.0
 
     def beam(self, x: float, y: float, theta: float) -> None:
         """The agent was beamed to (x m, y m, theta rad) of its team frame: start there, with the beam noise."""
@@ -433,6 +442,7 @@ class Localizer:
         )
         self._weights = np.full(n, 1.0 / n)
         self._diffusion_var = (0.0, 0.0)
+        self._pending_turn = 0.0
         # the pose is in the team frame, so it also tells the field's halves apart: one hypothesis
         self._hypotheses.clear()
         cov = np.diag([xy_half_range**2 / 3.0] * 2 + [theta_half_range**2 / 3.0])
@@ -447,16 +457,31 @@ class Localizer:
 
     def update(self, percept: Percept) -> PoseEstimate:
         """Advance by one percept: motion update always, observation update when it carries vision."""
+        attitude = self._attitude.update(percept.server_time_s, percept.gyro_dps, percept.acc_mps2)
         self._motion_update(percept)
         self._watch_events(percept)
-        attitude = self._attitude.update(percept.server_time_s, percept.gyro_dps, percept.acc_mps2)
         if percept.vision is not None and not self._fallen:
             position, rotation = camera_from_joints(self.robot, percept.joints_rad, attitude=attitude)
             frame = build_frame(percept.vision, self.field_team, position, rotation, self.params.vision_noise)
+            if self.params.level_frames and not frame.is_empty:
+                frame = self._level(frame, attitude)
             if not frame.is_empty:
                 self._observation_update(frame)
         self._estimate = self._make_estimate()
         return self._estimate
+
+    def _level(self, frame: FrameObservations, attitude: tuple[float, float]) -> FrameObservations:
+        """The frame with the torso's tilt corrected from its ground plane; the attitude filter takes the correction."""
+        pivot = np.array([0.0, 0.0, self.robot.torso_height])
+        leveled, fit = level_frame(
+            frame, pivot, math.sqrt(self._attitude.var), self._dz[0], math.sqrt(self._dz[1]) + 0.01
+        )
+        self.last_level = fit
+        if fit.n_used:
+            tilt = torso_rotation(fit.roll, fit.pitch) @ torso_rotation(*attitude)
+            roll, pitch = torso_tilt_from_acc(tuple(tilt[2]))  # the up vector in the torso frame: row 2
+            self._attitude.adopt(roll, pitch, 0.5 * float(np.trace(fit.cov)))
+        return leveled
 
     # --- motion --------------------------------------------------------------------------------
     def _motion_update(self, percept: Percept) -> None:
@@ -478,11 +503,21 @@ class Localizer:
         elif dt > 0.0:
             rate_xy = p.motion.still_xy if still else p.motion.moving_xy
             rate_th = p.motion.still_theta if still else p.motion.moving_theta
+            turn = 0.0
+            if p.gyro_heading and percept.gyro_dps != (0.0, 0.0, 0.0):
+                # the gyroscope measures the turn: what is left is its error, not the walk's
+                turn = self._attitude.turn_rate(percept.gyro_dps) * dt
+                rate_th = p.motion.still_theta if still else p.motion.gyro_theta
             var_xy, var_th = rate_xy**2 * dt, rate_th**2 * dt
             # the particles only matter at the next vision frame: the steps of a random walk
-            # add their variances, so they take one step then (see _apply_diffusion)
+            # add their variances (and the turns their angles), so they take one step then
+            # (see _apply_diffusion)
             self._diffusion_var = (self._diffusion_var[0] + var_xy, self._diffusion_var[1] + var_th)
-            self._hypotheses.diffuse(np.diag([var_xy, var_xy, var_th]), dz_var)
+            self._pending_turn += turn
+            if turn != 0.0:
+                self._hypotheses.predict((0.0, 0.0, turn), np.diag([var_xy, var_xy, var_th]), dz_var)
+            else:
+                self._hypotheses.diffuse(np.diag([var_xy, var_xy, var_th]), dz_var)
         self._prev_odometry = percept.odometry
         mean, var = self._dz
         self._dz = (mean, var + dz_var)
@@ -504,18 +539,21 @@ class Localizer:
     def _apply_diffusion(self) -> None:
         """Move the particles by the random walk accumulated since the last vision frame."""
         var_xy, var_th = self._diffusion_var
+        if self._pending_turn != 0.0:
+            self._particles[:, 2] = _wrap(self._particles[:, 2] + self._pending_turn)
         if var_xy > 0.0 or var_th > 0.0:
             self._particles = diffuse_particles(self._particles, math.sqrt(var_xy), math.sqrt(var_th), self.rng)
         self._diffusion_var = (0.0, 0.0)
+        self._pending_turn = 0.0
 
     def _watch_events(self, percept: Percept) -> None:
         """Play-mode changes may come with a repositioning (suspect a kidnap); a fall widens the estimate."""
         if self._play_mode is not None and percept.play_mode != self._play_mode:
             self._suspect = True
         self._play_mode = percept.play_mode
-        ax, ay, az = percept.acc_mps2
-        norm = math.sqrt(ax * ax + ay * ay + az * az)
-        fallen = norm > 1.0 and math.acos(max(-1.0, min(1.0, az / norm))) > self.params.fallen_tilt
+        # the filtered attitude, not one accelerometer sample: a step's impact can point a
+        # single sample of rcssserver3d's accelerometer anywhere
+        fallen = math.acos(max(-1.0, min(1.0, self._attitude.up[2]))) > self.params.fallen_tilt
         if fallen and not self._fallen:
             # A fall (a push, a collision) moves the body by an amount the odometry does not see.
             # It is not a kidnap: widen the estimate and let the next frames pull it back. (Treating

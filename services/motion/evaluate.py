@@ -53,7 +53,7 @@ def run(walk: Walk, sim: OfflineT1, schedule: Callable[[float], tuple[float, flo
         walk.command(vx, vy, w)
         if feedback:
             np.radians(obs.gyro_dps, out=gyro)
-            cmd = walk.step(gyro)
+            cmd = walk.step(gyro, obs.acc)
         else:
             cmd = walk.step(None)
         spent += time.perf_counter() - t0
@@ -91,3 +91,66 @@ def constant(vx: float, vy: float, w: float, ramp_s: float = 0.0):
 
 def make(params: WalkParams | None = None) -> tuple[Walk, OfflineT1]:
     return Walk(params), OfflineT1()
+
+
+def random_commands(seed: int, seconds: float, profile: dict):
+    """A command changed every 1-3 s at random within ``profile`` (seeded)."""
+    rng = np.random.default_rng(seed)
+    times, cmds, t = [], [], 0.5
+    while t < seconds:
+        times.append(t)
+        cmds.append((rng.uniform(profile["vx_min"], profile["vx_max"]),
+                     rng.uniform(-profile["vy_max"], profile["vy_max"]),
+                     rng.uniform(-profile["omega_max"], profile["omega_max"])))
+        t += rng.uniform(1.0, 3.0)
+
+    def f(t: float):
+        c = (0.0, 0.0, 0.0)
+        for ti, ci in zip(times, cmds):
+            if t >= ti:
+                c = ci
+        return c
+    return f
+
+
+def measure(params_path: str | None = None, seconds: float = 20.0, seeds: int = 5) -> dict:
+    """The offline figures: each scenario ``seconds`` long, speeds sustained
+    over the 10 s from 5 s on, ``seeds`` runs of random commands."""
+    from services.motion.walk import load_params
+
+    p = load_params(params_path)
+    walk, sim = Walk(p), OfflineT1()
+    profile = {"vx_max": p.vx_max, "vx_min": p.vx_min, "vy_max": p.vy_max, "omega_max": p.omega_max}
+    out: dict = {"robot": "T1", "model": "offline (rcsssmj world, server control law and delay)", "seconds": seconds}
+    ms = []
+    cases = {
+        "forward": (p.vx_max, 0.0, 0.0), "backward": (p.vx_min, 0.0, 0.0),
+        "left": (0.0, p.vy_max, 0.0), "right": (0.0, -p.vy_max, 0.0),
+        "turn_left": (0.0, 0.0, p.omega_max), "turn_right": (0.0, 0.0, -p.omega_max),
+    }
+    for name, cmd in cases.items():
+        r = run(walk, sim, constant(*cmd), seconds)
+        ms.append(r["ms_per_cycle"])
+        v = speed(r, 5.0, 15.0)
+        out[name] = {"command": cmd, "fell_s": None if r["fell"] is None else round(r["fell"] * sim.timestep, 2),
+                     "vx_mps": round(v[0], 3), "vy_mps": round(v[1], 3), "turn_dps": round(math.degrees(v[2]), 1)}
+    falls = []
+    for seed in range(seeds):
+        r = run(walk, sim, random_commands(seed, seconds, profile), seconds)
+        ms.append(r["ms_per_cycle"])
+        falls.append(None if r["fell"] is None else round(r["fell"] * sim.timestep, 2))
+    out["random_commands"] = {"runs": seeds, "falls": sum(f is not None for f in falls), "fell_s": falls}
+    out["motion_ms_per_cycle"] = round(float(np.mean(ms)), 3)
+    return out
+
+
+if __name__ == "__main__":
+    import argparse
+    import json
+
+    ap = argparse.ArgumentParser(description="the walk's figures in the offline T1")
+    ap.add_argument("--params", default=None, help="parameter file (default services/motion/params/t1_walk.json)")
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--seeds", type=int, default=5, help="random-command runs (seeds 0..N-1)")
+    a = ap.parse_args()
+    print(json.dumps(measure(a.params, a.seconds, a.seeds)))

@@ -32,7 +32,13 @@ so the preview sees every step the walk will take under the present
 command.
 
 Balance: joint targets get ``k · gyro`` added: hip pitch and ankle pitch
-from ``gy``, hip roll and ankle roll from ``gx`` (gains in rad per rad/s).
+from ``gy``, hip roll and ankle roll from ``gx`` (gains in rad per rad/s);
+and ``k · tilt`` from the torso's estimated pitch error (against
+``torso_pitch``) and roll, a complementary filter of the integrated gyro
+and the accelerometer's gravity direction (at rest the accelerometer reads
+``(−g sin θ, g cos θ sin φ, g cos θ cos φ)`` for pitch θ (nose down
+positive) and roll φ (left side up positive), so ``θ = atan2(−ax, az)``,
+``φ = atan2(ay, az)``).
 """
 
 from __future__ import annotations
@@ -88,6 +94,11 @@ class WalkParams:
     gyro_ankle_roll: float = 0.0
     gyro_hip_pitch: float = 0.0
     gyro_hip_roll: float = 0.0
+    tilt_hip_pitch: float = 0.0   # hip pitch per rad of torso pitch error, rad/rad
+    tilt_hip_roll: float = 0.0    # hip roll per rad of torso roll, rad/rad
+    tilt_ankle_pitch: float = 0.0
+    tilt_ankle_roll: float = 0.0
+    tilt_filter: float = 0.02     # accelerometer weight per cycle of the tilt estimate
     blend_s: float = 0.5          # from the measured joints to the walk's stance, s
 
     def check(self) -> "WalkParams":
@@ -108,6 +119,7 @@ class WalkParams:
         need(min(self.acc_x, self.acc_y, self.acc_omega) > 0.0, "acc_x, acc_y, acc_omega must be > 0")
         need(min(self.kp_leg, self.kd_leg, self.kp_arm, self.kd_arm) >= 0.0, "gains must be >= 0")
         need(self.blend_s >= 0.0, f"blend_s must be >= 0 s, got {self.blend_s}")
+        need(0.0 <= self.tilt_filter <= 1.0, f"tilt_filter must be 0..1, got {self.tilt_filter}")
         return self
 
     @classmethod
@@ -228,6 +240,8 @@ class Walk:
         self.seg_n, self.ramp_n = 1, 1
         self.pc.reset(0.0, 0.0)
         self.cycle = 0
+        self.pitch = self.p.torso_pitch
+        self.roll = 0.0
         for ik in self.ik:
             ik.q[:] = 0.0
             ik.q[3] = 0.6
@@ -331,8 +345,9 @@ class Walk:
         self.target = [min(p.vx_max, max(p.vx_min, vx)), min(p.vy_max, max(-p.vy_max, vy)),
                        min(p.omega_max, max(-p.omega_max, omega))]
 
-    def step(self, gyro: np.ndarray | None = None) -> np.ndarray:
-        """Advance 20 ms; ``gyro`` is the torso's rate in rad/s (torso frame).
+    def step(self, gyro: np.ndarray | None = None, acc: np.ndarray | None = None) -> np.ndarray:
+        """Advance 20 ms; ``gyro`` is the torso's rate in rad/s and ``acc`` the
+        accelerometer in m/s² (both torso frame, as perceived).
         Returns the (n, 5) command in server units (q deg, dq deg/s, kp, kd,
         tau) for every actuator; the array is reused by the next call."""
         p = self.p
@@ -392,6 +407,20 @@ class Walk:
                 q[il[1]] += p.gyro_hip_roll * gx
                 q[il[4]] += p.gyro_ankle_pitch * gy
                 q[il[5]] += p.gyro_ankle_roll * gx
+            self.pitch += gy * DT
+            self.roll += gx * DT
+            if acc is not None and acc[2] > 1.0:
+                a = p.tilt_filter
+                self.pitch += a * (math.atan2(-float(acc[0]), float(acc[2])) - self.pitch)
+                self.roll += a * (math.atan2(float(acc[1]), float(acc[2])) - self.roll)
+            ep = self.pitch - p.torso_pitch
+            er = self.roll
+            for side in (LEFT, RIGHT):
+                il = self.i_leg[side]
+                q[il[0]] += p.tilt_hip_pitch * ep
+                q[il[1]] += p.tilt_hip_roll * er
+                q[il[4]] += p.tilt_ankle_pitch * ep
+                q[il[5]] += p.tilt_ankle_roll * er
         if self.cycle <= self.blend_n and not np.isnan(self.q_blend[0]):
             w = self.cycle / self.blend_n
             q[:] = self.q_blend + (q - self.q_blend) * w

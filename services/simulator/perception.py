@@ -12,8 +12,9 @@ the embedded server's walk odometry; numbers with 2 decimals unless noted):
 * ``(GS (unum n) (team side) (sl ..) (sr ..) (t ..) (pm ..))``: the game
   state; ``unum`` and ``team`` only in the agent's first perception, as the
   real server sends them;
-* ``(GYR (n torso) (rt roll_rate pitch_rate omega))``: the torso's tilt rates and turn rate (deg/s);
-* ``(ACC (n torso) (a x y z))``: gravity in torso axes (m/s^2);
+* ``(GYR (n torso) (rt x y z))``: the torso's angular rate (deg/s) and
+* ``(ACC (n torso) (a x y z))``: gravity (m/s^2), both in SimSpark's torso
+  axes (x right, y forward, z up: the Nao faces +y in its body frame);
 * ``(HJ (n hj1) (ax pan))``, ``(HJ (n hj2) (ax tilt))``: the neck joints
   (degrees; hj2 with the robot's tilt sign);
 * ``(See ...)``: only on the cycles the sensor is due (every third);
@@ -83,8 +84,10 @@ def perception_text(
         parts.append(f"(GS (unum {unum}) (team {side}) {gs_common})")
     else:
         parts.append(f"(GS {gs_common})")
-    ax, ay, az = agent.acc_body()
-    gx, gy, gz = agent.gyro_body_dps()
+    # the world's torso axes are (forward, left, up); SimSpark's are (right, forward, up)
+    fa, la, az = agent.acc_body()
+    fg, lg, gz = agent.gyro_body_dps()
+    ax, ay, gx, gy = -la, fa, -lg, fg
     parts.append(f"(GYR (n torso) (rt {_f(gx)} {_f(gy)} {_f(gz)}))")
     parts.append(f"(ACC (n torso) (a {_f(ax)} {_f(ay)} {_f(az)}))")
     parts.append(f"(HJ (n hj1) (ax {_f(math.degrees(agent.head_pan))}))")
