@@ -272,6 +272,33 @@ def test_another_bodys_gyro_is_not_the_torsos():
     assert _p(b"(GYR (n head) (rt 5 5 5))").percept.gyro_dps == (0.0, 0.0, 0.0)
 
 
+def test_a_non_finite_number_drops_that_object_only_and_names_it():
+    """The real server sends (pol nan nan nan) at times: the other objects of the perception stay."""
+    parsed = _p(
+        b"(GYR (n torso) (rt 1 2 nan))(ACC (n torso) (a 0 0 9.8))(HJ (n hj1) (ax nan))(HJ (n hj2) (ax 10))"
+        b"(See (G1R (pol 15.03 4.10 0.99)) (B (pol 1 nan 2)) (L (pol nan nan nan) (pol 2 3 -20))"
+        b"(L (pol 3 4 -10) (pol 4 5 -12)) (F1L (pol inf 1 1))"
+        b"(P (team Opp) (id 3) (head (pol 5 nan 1)) (lfoot (pol 5 1 -5))) (P (team Opp) (id 4) (head (pol nan 1 1))))"
+        b"(hear Opp nan self hello)(hear Opp 1.00 self hi)"
+    )
+    p = parsed.percept
+    assert [lm.name for lm in p.vision.landmarks] == ["G1R"]
+    assert p.vision.ball is None
+    assert len(p.vision.lines) == 1
+    assert [(pl.unum, sorted(pl.parts)) for pl in p.vision.players] == [(3, ["lfoot"])]
+    assert p.joints_rad == {"hj2": rad(10)}
+    assert p.gyro_dps == (0.0, 0.0, 0.0) and p.acc_mps2 == (0.0, 0.0, 9.8)
+    assert [h.message for h in p.heard] == ["hi"]
+    assert sorted(parsed.dropped) == sorted(
+        ["GYR", "HJ hj1", "See B", "See L", "See F1L", "See P Opp 3 head", "See P Opp 4 head", "hear"]
+    )
+
+
+def test_a_non_finite_time_still_refuses_the_perception():
+    with pytest.raises(PerceptionError, match="non-finite"):
+        parse_perception(b"(time (now nan))", AGENT)
+
+
 @pytest.mark.parametrize(
     "extra, reason",
     [
@@ -281,7 +308,6 @@ def test_another_bodys_gyro_is_not_the_torsos():
         (b"(See (G1R (pol 15.03 4.10)))", "expected (pol"),
         (b"(See G1R)", "See entry is not a named expression"),
         (b"(See (G1R))", "expected (G1R (pol d h v))"),
-        (b"(See (B (pol 1 nan 2)))", "non-finite"),
         (b"(See (L (pol 1 2 3)))", "two (pol ...) end points"),
         (b"(See (P (team Opp) (head (pol 1 2 3))))", "needs (team T) and (id n)"),
         (b"(See (P (team Opp) (id x)))", "malformed See"),

@@ -329,6 +329,12 @@ class AgentIOService(Service):
             self.count("parse_errors")
             self.errors.warning("parse", "unparsable perception", error=str(exc), bytes=len(data))
             return None
+        dropped = getattr(parsed, "dropped", None)
+        if dropped:
+            self.count("nonfinite_dropped", len(dropped))
+            self.errors.warning(
+                "nonfinite", "objects with non-finite numbers left out of a perception", objects=dropped[:5]
+            )
         return parsed
 
     def _publish_truth(self, percept: Percept, truth: dict) -> None:

@@ -31,7 +31,9 @@ nothing downstream of this parser can cheat with them.
 
 Unknown top-level perceptors are skipped (a newer server may add some) and
 their names listed in :attr:`ParsedPerception.unknown`; malformed content of
-a known one raises :class:`PerceptionError`.
+a known one raises :class:`PerceptionError`, except a non-finite number (the
+real server sends ``(pol nan nan nan)`` at times): the one object holding it
+is left out and named in :attr:`ParsedPerception.dropped`.
 """
 
 from __future__ import annotations
@@ -88,7 +90,10 @@ class ParsedPerception:
     ``truth``, when the server's ground-truth flags are on, holds
     ``self_xyz`` (m), ``self_yaw_rad`` and ``ball_xyz`` (m) for the keys it
     sent, in the frame the server reports them. ``unknown`` lists the
-    top-level perceptors that were skipped, in order.
+    top-level perceptors that were skipped, in order. ``dropped`` names each
+    object left out for a non-finite number (``"See L"``, ``"See P Opp 3
+    head"``, ``"HJ hj1"``, ``"GYR"``...): the real server sometimes sends
+    ``(pol nan nan nan)``, and one bad object must not cost the perception.
     """
 
     percept: Percept
@@ -96,6 +101,7 @@ class ParsedPerception:
     unum: Optional[int] = None
     truth: Optional[dict] = None
     unknown: list[str] = field(default_factory=list)
+    dropped: list[str] = field(default_factory=list)
 
 
 class _Malformed(Exception):
@@ -117,7 +123,7 @@ def _polar(expr: list) -> Polar:
     # The sum is finite iff every term is (a huge finite value that
     # overflows is just as wrong), one test instead of three.
     if not math.isfinite(d + h + v):
-        raise _Malformed("non-finite number", expr)
+        raise _NonFinite(expr)
     return (d, h, v)
 
 
@@ -127,7 +133,7 @@ def _numbers(expr: list, count: int, tag: str) -> tuple[float, ...]:
         raise _Malformed(f"expected ({tag}{' <number>' * count})", expr)
     values = tuple(map(float, expr[1:]))
     if not math.isfinite(sum(values)):
-        raise _Malformed("non-finite number", expr)
+        raise _NonFinite(expr)
     return values
 
 
@@ -174,7 +180,7 @@ def _hinge_joint(expr: list) -> tuple[str, float]:
         raise _Malformed("expected (ax <deg>)", angle_expr)
     angle = float(angle_expr[1])
     if not math.isfinite(angle):
-        raise _Malformed("non-finite number", angle_expr)
+        raise _NonFinite(angle_expr)
     return name_expr[1], angle * _DEG
 
 
@@ -224,7 +230,14 @@ def torso_axes(vector: tuple[float, float, float]) -> tuple[float, float, float]
     return (y, -x, z)
 
 
-def _see(expr: list, truth: dict) -> Vision:
+class _NonFinite(_Malformed):
+    """A number that is NaN or infinite: the object holding it is dropped, not the perception."""
+
+    def __init__(self, expr: object) -> None:
+        super().__init__("non-finite number", expr)
+
+
+def _see(expr: list, truth: dict, dropped: list[str]) -> Vision:
     landmarks: list[LandmarkSeen] = []
     players: list[PlayerSeen] = []
     lines: list[LineSeen] = []
@@ -233,30 +246,36 @@ def _see(expr: list, truth: dict) -> Vision:
         if entry.__class__ is not list or not entry or entry[0].__class__ is not str:
             raise _Malformed("See entry is not a named expression", entry)
         head = entry[0]
-        if head == "L":
-            if len(entry) != 3:
-                raise _Malformed("a line needs exactly two (pol ...) end points", entry)
-            lines.append(LineSeen(_polar(entry[1]), _polar(entry[2])))
-        elif head == "P":
-            players.append(_player(entry))
-        elif head == "B":
-            if len(entry) != 2:
-                raise _Malformed("expected (B (pol d h v))", entry)
-            ball = _polar(entry[1])
-        elif head in TRUTH_NAMES:
-            _truth(entry, truth)
-        else:  # any other name is a point landmark: flags, goal posts, markers
-            if len(entry) != 2:
-                raise _Malformed(f"expected ({head} (pol d h v))", entry)
-            landmarks.append(LandmarkSeen(head, _polar(entry[1])))
+        try:
+            if head == "L":
+                if len(entry) != 3:
+                    raise _Malformed("a line needs exactly two (pol ...) end points", entry)
+                lines.append(LineSeen(_polar(entry[1]), _polar(entry[2])))
+            elif head == "P":
+                player = _player(entry, dropped)
+                if player.parts:
+                    players.append(player)
+            elif head == "B":
+                if len(entry) != 2:
+                    raise _Malformed("expected (B (pol d h v))", entry)
+                ball = _polar(entry[1])
+            elif head in TRUTH_NAMES:
+                _truth(entry, truth)
+            else:  # any other name is a point landmark: flags, goal posts, markers
+                if len(entry) != 2:
+                    raise _Malformed(f"expected ({head} (pol d h v))", entry)
+                landmarks.append(LandmarkSeen(head, _polar(entry[1])))
+        except _NonFinite:
+            dropped.append(f"See {head}")
     return Vision(landmarks=landmarks, ball=ball, players=players, lines=lines)
 
 
-def _player(entry: list) -> PlayerSeen:
-    """``(P (team T)(id n)(head (pol ...))(rlowerarm (pol ...))...)``."""
+def _player(entry: list, dropped: list[str]) -> PlayerSeen:
+    """``(P (team T)(id n)(head (pol ...))(rlowerarm (pol ...))...)``; a part with a non-finite number is left out."""
     team: Optional[str] = None
     unum: Optional[int] = None
     parts: dict[str, Polar] = {}
+    bad: list[str] = []
     for child in entry[1:]:
         if child.__class__ is not list or len(child) != 2 or child[0].__class__ is not str:
             raise _Malformed("expected (team T), (id n) or (<part> (pol d h v))", child)
@@ -268,9 +287,13 @@ def _player(entry: list) -> PlayerSeen:
         elif key == "id":
             unum = int(value)
         else:
-            parts[key] = _polar(value)
+            try:
+                parts[key] = _polar(value)
+            except _NonFinite:
+                bad.append(key)
     if team is None or unum is None:
         raise _Malformed("a seen player needs (team T) and (id n)", entry)
+    dropped.extend(f"See P {team} {unum} {part}" for part in bad)
     return PlayerSeen(team, unum, parts)
 
 
@@ -289,7 +312,7 @@ def _hear(expr: list) -> Heard:
     direction = None if is_self else float(source)
     game_time = float(time_atom)
     if not math.isfinite(game_time + (direction or 0.0)):
-        raise _Malformed("non-finite number", expr)
+        raise _NonFinite(expr)
     return Heard(team, game_time, is_self, direction, message)
 
 
@@ -337,6 +360,7 @@ def parse_perception(
     odometry: Optional[tuple[float, float, float]] = None
     truth: dict = {}
     unknown: list[str] = []
+    dropped: list[str] = []
 
     for expr in exprs:
         head = expr[0] if expr and expr[0].__class__ is str else None
@@ -345,7 +369,7 @@ def parse_perception(
                 name, angle = _hinge_joint(expr)
                 joints[name] = angle
             elif head == "See":
-                vision = _see(expr, truth)
+                vision = _see(expr, truth, dropped)
             elif head == "time":
                 server_time = _numbers(_child(expr, "now"), 1, "now")[0]
             elif head == "GS":
@@ -371,6 +395,12 @@ def parse_perception(
                 unknown.append(head)
             else:
                 raise _Malformed("a perceptor must start with its name", expr)
+        except _NonFinite as exc:
+            if head in ("time", "GS", "ODO"):  # what the whole perception hangs on
+                raise PerceptionError(f"malformed {head} perceptor: {exc.reason} in {_show(exc.expr)}") from None
+            # one joint, the gyro or the accelerometer (its default stands), a hear: that item only
+            name = expr[1][1] if head == "HJ" and expr[1].__class__ is list and len(expr[1]) == 2 else None
+            dropped.append(f"{head} {name}" if name else str(head))
         except _Malformed as exc:
             raise PerceptionError(
                 f"malformed {head or 'unnamed'} perceptor: {exc.reason} in {_show(exc.expr)}"
@@ -399,5 +429,5 @@ def parse_perception(
         odometry=odometry,
     )
     return ParsedPerception(
-        percept, game_state.get("team"), game_state.get("unum"), truth or None, unknown
+        percept, game_state.get("team"), game_state.get("unum"), truth or None, unknown, dropped
     )

@@ -24,6 +24,7 @@ torso's heading (counter-clockwise from +x, in (-180, 180]).
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import math
 import os
@@ -37,7 +38,16 @@ from shared.platform import platform_of_server
 from shared.schemas import AgentId, Percept, SchemaError
 from services.localizer.particle_filter import Localizer, LocalizerParams
 
-__all__ = ["ReplayError", "ReplayRecord", "read_records", "agent_seed", "server_setup", "replay_localization", "main"]
+__all__ = [
+    "ReplayError",
+    "ReplayRecord",
+    "read_records",
+    "agent_seed",
+    "server_setup",
+    "replay_localization",
+    "score_localization",
+    "main",
+]
 
 SERVERS = ("simspark", "mujoco")
 
@@ -123,9 +133,11 @@ def read_records(path: str) -> Iterator[ReplayRecord]:
     Blank lines are skipped (they are not records; ``i`` still counts file
     lines). Raises :class:`ReplayError` naming the line for a record that is
     not JSON or lacks ``agent`` or ``raw``, or whose ``agent`` or ``beam`` is
-    malformed. Every replay (localization, tracking) reads its input here.
+    malformed. Every replay (localization, tracking) reads its input here;
+    a path ending in ``.gz`` is read through gzip.
     """
-    with open(path, encoding="utf-8") as lines:
+    opener = gzip.open if str(path).endswith(".gz") else open
+    with opener(path, "rt", encoding="utf-8") as lines:
         for i, line in enumerate(lines):
             if not line.strip():
                 continue
@@ -188,12 +200,110 @@ def replay_localization(
         }
 
 
+#: a torso tilted more than this (deg) is not upright: its frames are not scored
+UPRIGHT_TILT_DEG = 20.0
+#: what is scored starts at this vision frame (the filter's start-up is not)
+SCORE_FROM_FRAME = 10
+#: an estimate this far off (m) with a confidence of at least 0.5 vouches for a wrong pose
+CONFIDENT_OFF_M = 0.10
+
+
+def _truth_pose(truth: dict) -> Optional[tuple[float, float, float, float]]:
+    """(x m, y m, heading deg, tilt deg) of the torso from a record's truth, or None without one.
+
+    The torso's own truth (``torso_xyz``, ``torso_yaw_deg``, ``torso_tilt_deg``)
+    where the recording has it; else the head's (``self_xyz``) with the body's
+    heading (``body_yaw_deg``, or ``self_yaw_deg`` with the neck at 0), upright.
+    """
+    if "torso_xyz" in truth and "torso_yaw_deg" in truth:
+        x, y = truth["torso_xyz"][:2]
+        return float(x), float(y), float(truth["torso_yaw_deg"]), float(truth.get("torso_tilt_deg", 0.0))
+    if "self_xyz" in truth and ("body_yaw_deg" in truth or "self_yaw_deg" in truth):
+        x, y = truth["self_xyz"][:2]
+        return float(x), float(y), float(truth.get("body_yaw_deg", truth.get("self_yaw_deg"))), 0.0
+    return None
+
+
+def score_localization(path: str, results: Iterable[dict]) -> dict:
+    """The replay's ``results`` scored against the truth of the records of ``path`` (evaluation only).
+
+    Scored: the vision frames of each agent from its ``SCORE_FROM_FRAME``-th,
+    where the torso is within ``UPRIGHT_TILT_DEG`` of upright. Returns::
+
+        {"frames", "xy_rmse_m", "xy_median_m", "xy_p95_m", "xy_max_m", "heading_rmse_deg",
+         "confident_off_fraction": share of scored frames with confidence >= 0.5 and more than
+                                   CONFIDENT_OFF_M off,
+         "getups": [{"agent", "upright_at_s", "back_after_s"}]: after each fall, from the first
+                   upright frame to the first confident estimate within CONFIDENT_OFF_M (null: never),
+         "getup_back_max_s"}
+    """
+    by_index = {r["i"]: r for r in results}
+    frames: dict[tuple[str, int], int] = {}
+    down: dict[tuple[str, int], bool] = {}
+    pending: dict[tuple[str, int], dict] = {}
+    xy: list[float] = []
+    heading: list[float] = []
+    confident_off = 0
+    getups: list[dict] = []
+    opener = gzip.open if str(path).endswith(".gz") else open
+    with opener(path, "rt", encoding="utf-8") as lines:
+        for i, line in enumerate(lines):
+            if not line.strip() or i not in by_index:
+                continue
+            record = json.loads(line)
+            truth = _truth_pose(record.get("truth") or {})
+            if truth is None or "(See" not in record["raw"]:
+                continue
+            agent = record["agent"]
+            key = (str(agent["team"]), int(agent["unum"]))
+            frames[key] = frames.get(key, 0) + 1
+            x, y, yaw_deg, tilt_deg = truth
+            est = by_index[i]
+            err = math.hypot(est["x"] - x, est["y"] - y)
+            time_s = float(record.get("sim_time", 0.0))
+            if tilt_deg > 45.0:
+                down[key] = True
+                pending.pop(key, None)
+            elif down.get(key) and tilt_deg <= UPRIGHT_TILT_DEG:
+                down[key] = False
+                pending[key] = {"agent": f"{key[0]}/{key[1]}", "upright_at_s": time_s, "back_after_s": None}
+                getups.append(pending[key])
+            if key in pending and est["confidence"] >= 0.5 and err <= CONFIDENT_OFF_M:
+                pending.pop(key)["back_after_s"] = round(time_s - getups[-1]["upright_at_s"], 3)
+            if frames[key] < SCORE_FROM_FRAME or tilt_deg > UPRIGHT_TILT_DEG:
+                continue
+            xy.append(err)
+            heading.append((est["theta_deg"] - yaw_deg + 180.0) % 360.0 - 180.0)
+            confident_off += est["confidence"] >= 0.5 and err > CONFIDENT_OFF_M
+    if not xy:
+        raise ReplayError(f"{path}: no scored frame (the records need 'truth' and vision frames)")
+    e = sorted(xy)
+    backs = [g["back_after_s"] for g in getups]
+    return {
+        "frames": len(xy),
+        "xy_rmse_m": round(math.sqrt(sum(v * v for v in xy) / len(xy)), 4),
+        "xy_median_m": round(e[len(e) // 2], 4),
+        "xy_p95_m": round(e[min(len(e) - 1, int(0.95 * len(e)))], 4),
+        "xy_max_m": round(e[-1], 4),
+        "heading_rmse_deg": round(math.sqrt(sum(v * v for v in heading) / len(heading)), 3),
+        "confident_off_fraction": round(confident_off / len(xy), 4),
+        "getups": getups,
+        "getup_back_max_s": None if not backs or None in backs else max(backs),
+    }
+
+
 def replay_arguments(what: str, description: str, argv: Optional[Sequence[str]]) -> argparse.Namespace:
     """The command line shared by ``apollo3d replay <what>``: FILE, --server, --json."""
     parser = argparse.ArgumentParser(prog=f"apollo3d replay {what}", description=description)
     parser.add_argument("file", metavar="FILE", help="JSON Lines recording")
     parser.add_argument("--server", choices=SERVERS, default="simspark", help="server that recorded FILE")
     parser.add_argument("--json", action="store_true", help="print JSON Lines (default: a text table)")
+    if what == "localization":
+        parser.add_argument(
+            "--score",
+            action="store_true",
+            help="print one JSON object: the estimates scored against the records' truth (upright frames)",
+        )
     return parser.parse_args(argv)
 
 
@@ -222,6 +332,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         "Run the localizer offline over recorded perceptions (JSON Lines with 'agent' and 'raw').",
         argv,
     )
+    if args.score:
+        try:
+            print(json.dumps(score_localization(args.file, replay_localization(args.file, args.server))))
+        except (ReplayError, OSError, json.JSONDecodeError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        return 0
     return print_replay(
         replay_localization(args.file, args.server),
         args.json,
