@@ -58,6 +58,10 @@ SPACE = {
     "gyro_hip_pitch": (-0.2, 0.2),
     "gyro_hip_roll": (-0.2, 0.2),
     "arm_swing": (0.0, 2.0),
+    "tilt_hip_pitch": (-1.0, 1.0),
+    "tilt_hip_roll": (-1.0, 1.0),
+    "tilt_ankle_pitch": (-1.0, 1.0),
+    "tilt_ankle_roll": (-1.0, 1.0),
 }
 
 #: Limits the tuned walk states (the coordinator plans with them).
