@@ -5,7 +5,7 @@
 (``--server rcssservermj``: the live rcssservermj benchmark of
 :mod:`bench.localization_mujoco` instead)::
 
-    {"scenarios": {"standing"|"walking"|"turning"|"sideline"|"crowded"|"kidnap"|"fall":
+    {"scenarios": {"standing"|"walking"|"turning"|"sideline"|"crowded"|"kidnap"|"fall"|"walking_real":
                        {"rmse_m", "p95_m", "heading_rmse_deg", "recovery_s", ...}},
      "update_ms", "mean_particles",
      "baselines": {"paper_algorithm1": {"scenarios": {...}}, "flat_likelihood": {"scenarios": {...}}},
@@ -55,6 +55,11 @@ Scenarios (durations full / ``--quick``):
   turned by 155 degrees.
 * ``fall`` (15 s / 5 s): walking at 0.4 m/s with the head scanning; at 30 %
   knocked down, it sends get-up 0.2 s later (the get-up takes 2 s) and walks on.
+* ``walking_real`` (20 s / 5 s): the ``walking`` path as a real walk moves the
+  torso (:meth:`WorldParams.real_walk`: sway, lean and accelerometer noise
+  measured on the real server's walking recording) and without odometry, as
+  the real servers send none; the head pitched down 35 deg and scanning; at
+  40 % knocked down, up again as in ``fall``.
 
 Metrics
 -------
@@ -311,6 +316,24 @@ def _fall(world: World, t: float, duration: float) -> Optional[str]:
     return None
 
 
+#: the head pitched down as the walking recording's agent holds it (rad, positive up)
+_REAL_WALK_TILT = math.radians(-35.0)
+
+
+def _walking_real(world: World, t: float, duration: float) -> Optional[str]:
+    """The walking path with a real walk's torso, the head pitched down 35 deg and scanning, and a fall."""
+    world.command_walk(*ME, *_segments(t, duration, _WALK_PATH))
+    pan = _BEHAVIOUR.scan_amplitude * math.sin(2.0 * math.pi * t / _BEHAVIOUR.scan_period_s)
+    world.command_head(*ME, pan, _REAL_WALK_TILT)
+    fall_cycle = _cycle(0.4 * duration)
+    if _cycle(t) == fall_cycle:
+        world.knock_down(*ME)
+        return KNOCKED_DOWN
+    if _cycle(t) == fall_cycle + _cycle(_GET_UP_DELAY_S):
+        world.command_get_up(*ME)
+    return None
+
+
 def _no_setup(world: World) -> None:
     return None
 
@@ -330,6 +353,8 @@ class Scenario:
     beam: tuple[float, float, float]
     script: Callable[[World, float, float], Optional[str]]
     setup: Callable[[World], None] = _no_setup
+    #: the world's parameters (a walking torso as on the real server: WorldParams.real_walk)
+    world: Callable[[], WorldParams] = WorldParams
 
 
 SCENARIOS: tuple[Scenario, ...] = (
@@ -340,6 +365,7 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("crowded", 20.0, 3.0, (_CROWD_CENTRE[0], _CROWD_CENTRE[1], 0.0), _crowded, _crowd_setup),
     Scenario("kidnap", 15.0, 4.0, (-5.0, 3.0, 0.5), _kidnap),
     Scenario("fall", 15.0, 5.0, (-7.0, -1.0, 0.2), _fall),
+    Scenario("walking_real", 20.0, 5.0, (-8.0, -3.0, 0.0), _walking_real, world=WorldParams.real_walk),
 )
 SCENARIO_NAMES = tuple(s.name for s in SCENARIOS)
 
@@ -375,7 +401,7 @@ def record_scenario(scenario: Scenario, seed: int, quick: bool = False) -> Recor
     """Run ``scenario`` on the embedded server's core and record what the agent perceives (see the module doc)."""
     index = SCENARIO_NAMES.index(scenario.name)
     world_seed, vision_seed = np.random.SeedSequence([seed, index]).spawn(2)
-    world = World(SIMSPARK_FIELD, WorldParams(), np.random.default_rng(world_seed))
+    world = World(SIMSPARK_FIELD, scenario.world(), np.random.default_rng(world_seed))
     vision = VisionSensor(SIMSPARK_FIELD, VisionParams(), np.random.default_rng(vision_seed), TEAM_NAMES)
     world.add_agent(*ME)
     scenario.setup(world)

@@ -18,7 +18,7 @@ import pytest
 from bench import localization as bench
 from shared.schemas import Percept
 
-SCENARIOS = ("standing", "walking", "turning", "sideline", "crowded", "kidnap", "fall")
+SCENARIOS = ("standing", "walking", "turning", "sideline", "crowded", "kidnap", "fall", "walking_real")
 METRICS = ("rmse_m", "p95_m", "heading_rmse_deg", "recovery_s")
 #: values that are wall-clock measurements (everything else must repeat exactly for a seed)
 TIMINGS = ("update_ms", "vision_update_ms", "in_run_update_ms", "wall_s", "update_ms_all_median")
@@ -155,3 +155,14 @@ def test_recovery_time_definition():
 def test_bad_particle_count_is_refused():
     with pytest.raises(SystemExit):
         bench.run(["--quick", "--particles", "3"])
+
+
+def test_walking_real_sways_the_torso_and_sends_no_odometry():
+    """The real walk's conditions: a swaying, leaning torso, the head pitched down, no ODO, a fall."""
+    scenario = bench.SCENARIOS[bench.SCENARIO_NAMES.index("walking_real")]
+    rec = bench.record_scenario(scenario, seed=3, quick=True)
+    assert all(p.odometry is None for p in rec.percepts)
+    pitches = [p.acc_mps2 for p in rec.percepts[50:100]]
+    assert np.std([a[0] for a in pitches]) > 1.0  # the steps' impacts and the sway
+    assert all(abs(p.joints_rad["hj2"] - math.radians(-35.0)) < 0.05 for p in rec.percepts[100:150])
+    assert rec.fell_s is not None and rec.up_s is not None

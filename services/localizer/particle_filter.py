@@ -504,7 +504,9 @@ class Localizer:
             rate_xy = p.motion.still_xy if still else p.motion.moving_xy
             rate_th = p.motion.still_theta if still else p.motion.moving_theta
             turn = 0.0
-            if p.gyro_heading and percept.gyro_dps != (0.0, 0.0, 0.0):
+            upright = self._attitude.up[2] > math.cos(p.fallen_tilt)
+            # a lying body's heading is no heading: a fall widens the estimate instead (_watch_events)
+            if p.gyro_heading and upright and percept.gyro_dps != (0.0, 0.0, 0.0):
                 # the gyroscope measures the turn: what is left is its error, not the walk's
                 turn = self._attitude.turn_rate(percept.gyro_dps) * dt
                 rate_th = p.motion.still_theta if still else p.motion.gyro_theta

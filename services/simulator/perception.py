@@ -19,7 +19,8 @@ the embedded server's walk odometry; numbers with 2 decimals unless noted):
   (degrees; hj2 with the robot's tilt sign);
 * ``(See ...)``: only on the cycles the sensor is due (every third);
 * ``(ODO (p x y theta))``: the walk engine's integrated pose (m, 4 decimals;
-  degrees, 3 decimals).
+  degrees, 3 decimals), only with ``WorldParams.send_odometry`` (off: the real
+  servers send none).
 """
 
 from __future__ import annotations
@@ -94,6 +95,7 @@ def perception_text(
     parts.append(f"(HJ (n hj2) (ax {_f(math.degrees(agent.head_tilt) / NAO.tilt_joint_sign)}))")
     if vision.is_due(cycle):
         parts.append(vision.observe(world, side, unum, team_names))
-    ox, oy, oth = agent.odometry
-    parts.append(f"(ODO (p {ox:.4f} {oy:.4f} {math.degrees(oth):.3f}))")
+    if world.params.send_odometry:
+        ox, oy, oth = agent.odometry
+        parts.append(f"(ODO (p {ox:.4f} {oy:.4f} {math.degrees(oth):.3f}))")
     return "".join(parts)

@@ -159,6 +159,25 @@ class WorldParams:
     slip_floor_rps: float = 0.02
     #: correlation time of the slip processes (s)
     slip_correlation_s: float = 0.5
+    # --- a walking torso, as a real walk moves it ------------------------------
+    # Measured on the real rcssserver3d walking recording (tests/fixtures/simspark/walking.jsonl.gz,
+    # a public team's Nao walk at 0.64 m/s, the torso's attitude from the gyroscope and each frame's
+    # ground plane): roll sd 2.0 deg, pitch 2.9 deg forward with sd 3.1 deg, and an accelerometer
+    # whose magnitude strays by 7.8 m/s^2 (sd) from gravity.
+    # The games keep an upright torso and the odometry (their measured figures were made so);
+    # WorldParams.real_walk() turns on what the recording shows.
+    #: amplitude of the torso's sideways sway while walking (rad), at the gait frequency
+    walk_sway_roll_rad: float = 0.0
+    #: amplitude of the torso's pitch oscillation while walking (rad), at twice the gait frequency
+    walk_sway_pitch_rad: float = 0.0
+    #: forward lean of the torso at the top forward speed (rad), in proportion to the walk's speed
+    walk_lean_rad: float = 0.0
+    #: gait frequency (Hz): one left and one right step
+    walk_gait_hz: float = 1.6
+    #: standard deviation of the accelerometer's noise per axis while walking (m/s^2): the steps' impacts
+    walk_acc_noise_mps2: float = 0.0
+    #: whether perceptions carry the walk engine's odometry (ODO); the real servers send none
+    send_odometry: bool = True
     # --- head ----------------------------------------------------------------
     #: neck pan / tilt speed towards their targets (rad/s)
     head_speed_rps: float = 3.5
@@ -223,6 +242,23 @@ class WorldParams:
     beam_noise_xy_m: float = 0.05
     beam_noise_theta_rad: float = math.radians(10.0)
 
+    @classmethod
+    def real_walk(cls, **overrides) -> "WorldParams":
+        """A walking torso as on the real rcssserver3d recording (see the figures above), and no odometry.
+
+        Roll sd 2.0 deg, pitch sd 3.1 deg (as sinusoids: amplitude sd * sqrt 2), a forward lean
+        of 2.9 deg at 0.64 m/s, an accelerometer 5 m/s^2 (sd per axis) off while walking.
+        """
+        base = dict(
+            walk_sway_roll_rad=math.radians(2.0) * math.sqrt(2.0),
+            walk_sway_pitch_rad=math.radians(3.1) * math.sqrt(2.0),
+            walk_lean_rad=math.radians(2.9) * cls.max_forward_mps / 0.64,
+            walk_acc_noise_mps2=5.0,
+            send_odometry=False,
+        )
+        base.update(overrides)
+        return cls(**base)
+
     def __post_init__(self) -> None:
         for name in (
             "max_forward_mps", "max_backward_mps", "max_sideways_mps", "max_turn_rps",
@@ -240,6 +276,7 @@ class WorldParams:
             "ball_drag_per_s", "ball_rolling_friction_mps2", "ball_air_drag_per_s",
             "ball_bounce_min_mps", "post_radius_m", "fall_speed_threshold_mps",
             "beam_noise_xy_m", "beam_noise_theta_rad",
+            "walk_sway_roll_rad", "walk_sway_pitch_rad", "walk_lean_rad", "walk_gait_hz", "walk_acc_noise_mps2",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -328,6 +365,9 @@ class AgentState:
     # private: slip processes (3 relative + 3 floor, unit variance), the
     # pending kick (speed, direction, windup left) and the lying orientation
     _slip: list = field(default_factory=lambda: [0.0] * 6, repr=False)
+    #: the walk's phase (rad) and this step's accelerometer noise (m/s^2, torso axes)
+    _gait_phase: float = field(default=0.0, repr=False)
+    _acc_noise: tuple = field(default=(0.0, 0.0, 0.0), repr=False)
     _kick: Optional[list] = field(default=None, repr=False)
     _lying: tuple[float, float] = field(default=(0.0, 0.0), repr=False)
 
@@ -354,13 +394,14 @@ class AgentState:
         """The accelerometer reading (m/s^2): gravity in torso axes, (0, 0, g) upright.
 
         ``R_torso^T @ (0, 0, g)`` with ``R_torso = Ry(pitch) Rx(roll)``, which
-        :func:`shared.geometry.torso_tilt_from_acc` inverts. Walking
-        accelerations are not modelled.
+        :func:`shared.geometry.torso_tilt_from_acc` inverts, plus the steps'
+        impacts while walking (``WorldParams.walk_acc_noise_mps2``).
         """
         cr, sr = math.cos(self.torso_roll), math.sin(self.torso_roll)
         cp, sp = math.cos(self.torso_pitch), math.sin(self.torso_pitch)
         g = gravity_mps2
-        return (-sp * g, sr * cp * g, cr * cp * g)
+        nx, ny, nz = self._acc_noise
+        return (-sp * g + nx, sr * cp * g + ny, cr * cp * g + nz)
 
     def gyro_body_dps(self) -> tuple[float, float, float]:
         """The gyroscope reading (deg/s) about the torso axes: the tilt rates (a fall, getting up) and the turn rate.
@@ -406,6 +447,10 @@ class World:
         self.field = field
         self.params = params
         self.rng = rng
+        # the accelerometer's noise draws from a stream of its own, spawned without drawing from
+        # ``rng``, so that the world's other random events stay those of the same seed
+        seed_seq = getattr(rng.bit_generator, "seed_seq", None)
+        self._imu_rng = np.random.default_rng(seed_seq.spawn(1)[0] if seed_seq is not None else 0)
         self.agents: dict[tuple[str, int], AgentState] = {}
         self.ball = BallState(0.0, 0.0, field.ball_radius)
         #: ball centre at the start of the last step (global, m): with ``ball``
@@ -617,6 +662,9 @@ class World:
         self.ball_previous = (b.x, b.y, b.z)
         tilts = [(a.torso_roll, a.torso_pitch) for a in agents]
         if agents:
+            acc_noise = (self._imu_rng.standard_normal((len(agents), 3)) * self.params.walk_acc_noise_mps2).tolist()
+            for agent, eps in zip(agents, acc_noise):
+                agent._acc_noise = tuple(eps) if agent.vx or agent.vy or agent.omega else (0.0, 0.0, 0.0)
             noise = self.rng.standard_normal((len(agents), 6)).tolist()
             for agent, eps in zip(agents, noise):
                 self._step_agent(agent, dt, eps, events)
@@ -689,6 +737,16 @@ class World:
         left_v = wvy * (1.0 + sd * slip[1]) + walking * p.slip_floor_mps * slip[4]
         turn = wom * (1.0 + sd * slip[2]) + walking * p.slip_floor_rps * slip[5]
 
+        if a.can_walk and a.getting_up_s_left <= 0.0:
+            # the torso sways and leans while walking and stands straight when still
+            if walking:
+                a._gait_phase = (a._gait_phase + 2.0 * math.pi * p.walk_gait_hz * dt) % (2.0 * math.pi)
+                speed = min(1.0, math.hypot(wvx, wvy) / p.max_forward_mps)
+                a.torso_roll = p.walk_sway_roll_rad * math.sin(a._gait_phase)
+                a.torso_pitch = p.walk_lean_rad * speed + p.walk_sway_pitch_rad * math.sin(2.0 * a._gait_phase)
+            else:
+                a._gait_phase = 0.0
+                a.torso_roll = a.torso_pitch = 0.0
         if not walking:
             a.vx = a.vy = a.omega = 0.0
             return
