@@ -47,9 +47,10 @@ gravity (a jolt: a beam, a push, a step) does not correct the estimate,
 which then follows the gyroscope alone. What is not a sway is not smoothed:
 after a gap of more than ``max_step_s`` (a reconnection, a replay's jump),
 or when quiet accelerometer samples disagree by more than ``reset_rad`` for
-``reset_samples`` in a row (a fall, a beam), or by more than ``flip_rad``
-in one quiet sample (lying down, standing up again), the estimate restarts
-from the accelerometer and forgets the bias.
+``reset_samples`` in a row (a beam, a fall or a get-up the gyroscope did not
+follow), the estimate restarts from the accelerometer and forgets the bias.
+The samples in a row must agree with each other (within ``reset_rad / 2``): a
+new attitude reads alike in every sample, a walk's impacts do not.
 """
 
 from __future__ import annotations
@@ -81,8 +82,7 @@ class AttitudeParams:
     k_i: float = 0.05
     max_step_s: float = 0.1
     reset_rad: float = 0.35
-    reset_samples: int = 3
-    flip_rad: float = 0.8
+    reset_samples: int = 5
     quiet_mps2: float = 1.0
     drift_rad2_per_s: float = (2.0 * _DEG) ** 2
     restart_var_rad2: float = (1.0 * _DEG) ** 2
@@ -111,6 +111,7 @@ class AttitudeFilter:
         self.acc_var = (1.0 * _DEG) ** 2
         self._time_s: float | None = None
         self._disagreeing = 0
+        self._first_disagreeing = (0.0, 0.0)
 
     def reset(self) -> None:
         """Forget everything (after a beam, a fall, a reconnection): the next update starts from the accelerometer."""
@@ -143,10 +144,17 @@ class AttitudeFilter:
         self._time_s = time_s
         gap = max(abs(roll_acc - self.roll), abs(pitch_acc - self.pitch))
         disagrees = quiet and gap > p.reset_rad
-        self._disagreeing = self._disagreeing + 1 if disagrees else 0
-        # a quiet sample this far off is no sway: lying down, or up again
-        flipped = quiet and gap > p.flip_rad
-        if dt > p.max_step_s or self._disagreeing >= p.reset_samples or flipped:
+        if not disagrees:
+            self._disagreeing = 0
+        elif self._disagreeing and max(
+            abs(roll_acc - self._first_disagreeing[0]), abs(pitch_acc - self._first_disagreeing[1])
+        ) <= 0.5 * p.reset_rad:
+            self._disagreeing += 1
+        else:
+            # a new attitude reads alike in every sample; noise does not: count consistent ones only
+            self._disagreeing = 1
+            self._first_disagreeing = (roll_acc, pitch_acc)
+        if dt > p.max_step_s or self._disagreeing >= p.reset_samples:
             self._restart(acc_mps2, roll_acc, pitch_acc)
             return self.roll, self.pitch
         gx, gy, gz = self._g
@@ -168,12 +176,17 @@ class AttitudeFilter:
             wz += gain / dt * ez
             self.bias[0] -= p.k_i * ex * dt
             self.bias[1] -= p.k_i * ey * dt
-        # g -= (w x g) dt
-        nx = gx - (wy * gz - wz * gy) * dt
-        ny = gy - (wz * gx - wx * gz) * dt
-        nz = gz - (wx * gy - wy * gx) * dt
-        n = math.sqrt(nx * nx + ny * ny + nz * nz)
-        self._g = (nx / n, ny / n, nz / n)
+        # g turned by -|w| dt about w (Rodrigues): exact for any step, a fall's included
+        rate = math.sqrt(wx * wx + wy * wy + wz * wz)
+        angle = rate * dt
+        if angle > 1e-12:
+            kx, ky, kz = wx / rate, wy / rate, wz / rate
+            c, s_ = math.cos(angle), -math.sin(angle)
+            dot = (kx * gx + ky * gy + kz * gz) * (1.0 - c)
+            cx, cy, cz = ky * gz - kz * gy, kz * gx - kx * gz, kx * gy - ky * gx
+            nx, ny, nz = gx * c + cx * s_ + kx * dot, gy * c + cy * s_ + ky * dot, gz * c + cz * s_ + kz * dot
+            n = math.sqrt(nx * nx + ny * ny + nz * nz)
+            self._g = (nx / n, ny / n, nz / n)
         self.roll, self.pitch = torso_tilt_from_acc(self._g)
         return self.roll, self.pitch
 

@@ -62,9 +62,36 @@ def test_a_jolt_is_ignored_and_a_fall_restarts_it():
     pitches = [filt.update((51 + k) * 0.02, (0.0, 0.0, 0.0), leaning)[1] for k in range(AttitudeParams().reset_samples)]
     assert pitches[-1] == pytest.approx(torso_tilt_from_acc(leaning)[1])
     assert abs(pitches[0]) < math.radians(10)  # not at the first sample
-    # lying on its back, then up again: each at once (the first quiet sample)
-    assert filt.update(60 * 0.02, (0.0, 0.0, 0.0), (9.81, 0.0, 0.0))[1] == pytest.approx(-math.pi / 2, abs=1e-6)
-    assert filt.update(61 * 0.02, (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)) == pytest.approx((0.0, 0.0))
+    # lying on its back, then up again, unseen by the gyroscope: each at the reset_samples-th sample
+    n = AttitudeParams().reset_samples
+    t = 51 + n
+    on_back = (9.81, 0.0, 0.0)
+    back = [filt.update((t + k) * 0.02, (0.0, 0.0, 0.0), on_back)[1] for k in range(n)]
+    assert abs(back[0] + math.pi / 2) > 0.5 and back[-1] == pytest.approx(-math.pi / 2, abs=1e-6)
+    up = [filt.update((t + n + k) * 0.02, (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)) for k in range(n)]
+    assert up[-1] == pytest.approx((0.0, 0.0))
+
+
+def test_a_walks_inconsistent_jolts_do_not_restart_it():
+    """Quiet samples scattered 30-60 deg around upright (impacts) never agree: no restart, no fall."""
+    filt = AttitudeFilter()
+    filt.update(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 9.81))
+    rng = np.random.default_rng(1)
+    for k in range(1, 500):
+        tilt = rng.uniform(math.radians(30), math.radians(60))
+        azimuth = rng.uniform(-math.pi, math.pi)
+        acc = (9.81 * math.sin(tilt) * math.cos(azimuth), 9.81 * math.sin(tilt) * math.sin(azimuth), 9.81 * math.cos(tilt))
+        filt.update(k * 0.02, (0.0, 0.0, 0.0), acc)
+        assert abs(filt.roll) < math.radians(25) and abs(filt.pitch) < math.radians(25)
+
+
+def test_the_gyroscope_follows_a_fall_in_one_step():
+    """A 90 deg turn within one cycle (the embedded world's fall) is integrated exactly."""
+    filt = AttitudeFilter()
+    filt.update(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 9.81))
+    rate_dps = math.degrees(math.pi / 2) / 0.02
+    _roll, pitch = filt.update(0.02, (0.0, rate_dps, 0.0), (0.0, 0.0, 30.0))  # a jolt: not quiet
+    assert pitch == pytest.approx(math.pi / 2, abs=1e-6)
 
 
 def test_after_a_gap_it_restarts_from_the_accelerometer():

@@ -313,17 +313,24 @@ def test_truth_of_other_sensors_is_not_the_torso_truth():
     assert parsed.truth == {"torso_quat": (1.0, 0.0, 0.0, 0.0)}
 
 
+def test_a_non_finite_number_drops_that_object_only():
+    parsed = _p("(HJ (n q_hj1)(ax nan)(vx 0))(HJ (n q_hj2)(ax 5)(vx 0))(See (B (pol inf 0 0)) (l_luf (pol 10 2 -3)))")
+    assert set(parsed.percept.joints_rad) == {"q_hj2"}
+    assert parsed.percept.vision.ball is None and [m.name for m in parsed.percept.vision.landmarks] == ["l_luf"]
+    assert sorted(parsed.dropped) == ["HJ q_hj1", "See B"]
+    with pytest.raises(PerceptionError, match="non-finite"):
+        _p("(pos (n torso_pos) (p 1 nan 3))")
+
+
 @pytest.mark.parametrize(
     "bad, message",
     [
         ("(GS (t 1.0)", "bad S-expression"),
         ("(HJ (n q_hj1)(ax abc)(vx 0))", "malformed HJ"),
-        ("(HJ (n q_hj1)(ax nan)(vx 0))", "non-finite"),
         ("(HJ (n q_hj1)(vx 0)(ax 1))", "malformed HJ"),
         ("(HJ q_hj1 1)", "malformed HJ"),
         ("(See (l_luf (pol 1 2)))", "malformed See"),
         ("(See (L (pol 1 2 3)(pol 1 2 3)))", "no lines"),
-        ("(See (B (pol inf 0 0)))", "non-finite"),
         ("(See (P (id 1)(head (pol 1 2 3))))", "malformed See"),
         ("(GYR (n torso_gyro) (rt 1 2))", "malformed GYR"),
         ("(ACC (a 1 2 3))", "missing (n"),

@@ -71,6 +71,7 @@ from services.agent_io.simspark_percept import (
     PerceptionError,
     _child,
     _Malformed,
+    _NonFinite,
     _named,
     _numbers,
     _see,
@@ -225,6 +226,7 @@ def parse_mujoco_perception(
     mic: list[list] = []
     truth: dict = {}
     unknown: list[str] = []
+    dropped: list[str] = []
 
     for expr in exprs:
         head = expr[0] if expr and expr[0].__class__ is str else None
@@ -233,7 +235,7 @@ def parse_mujoco_perception(
                 name, angle = _joint(expr)
                 joints[name] = angle
             elif head == "See":
-                vision = _see(expr, {})
+                vision = _see(expr, {}, dropped)
                 if vision.lines:
                     raise _Malformed("rcssservermj reports no lines", expr)
             elif head == "time":
@@ -260,6 +262,12 @@ def parse_mujoco_perception(
                 unknown.append(head)
             else:
                 raise _Malformed("a perceptor must start with its name", expr)
+        except _NonFinite as exc:
+            if head in ("time", "GS", "pos", "quat"):  # what the whole perception hangs on, and the truth
+                raise PerceptionError(f"malformed {head} perceptor: {exc.reason} in {_show(exc.expr)}") from None
+            # one joint, the gyro or the accelerometer (its default stands): that item only
+            name = expr[1][1] if head == "HJ" and expr[1].__class__ is list and len(expr[1]) == 2 else None
+            dropped.append(f"{head} {name}" if name else str(head))
         except _Malformed as exc:
             raise PerceptionError(
                 f"malformed {head or 'unnamed'} perceptor: {exc.reason} in {_show(exc.expr)}"
@@ -293,4 +301,4 @@ def parse_mujoco_perception(
         vision=vision,
         heard=heard,
     )
-    return ParsedPerception(percept, _side(game_state, agent.team), None, truth or None, unknown)
+    return ParsedPerception(percept, _side(game_state, agent.team), None, truth or None, unknown, dropped)

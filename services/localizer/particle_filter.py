@@ -179,6 +179,8 @@ class LocalizerParams:
     dz_walk_moving: float = 0.02
     #: torso tilt from vertical beyond which the robot counts as fallen (no vision update)
     fallen_tilt: float = math.radians(45.0)
+    #: torso tilt beyond which a frame that the estimate does not explain starts no recovery
+    reset_max_tilt: float = math.radians(20.0)
     #: another robot seen this near (m) in the last ``contact_memory_s`` (s) may push the body
     #: unseen by the odometry: the quiet motion floors (MotionNoise) need nobody that near
     contact_distance_m: float = 1.5
@@ -600,6 +602,8 @@ class Localizer:
             explained = float(np.dot(self._weights, score.explained))
             best_ll = -np.inf
             informative = score.n_observations >= 2
+        # a torso still getting up looks at its feet: its view is no evidence of a kidnap
+        informative = informative and self._attitude.up[2] >= math.cos(p.reset_max_tilt)
         injected, kidnapped = 0, False
         if p.sensor_reset:
             if self._reset_pending:

@@ -367,6 +367,7 @@ class AgentState:
     _slip: list = field(default_factory=lambda: [0.0] * 6, repr=False)
     #: the walk's phase (rad) and this step's accelerometer noise (m/s^2, torso axes)
     _gait_phase: float = field(default=0.0, repr=False)
+    _last_tilt: tuple = field(default=(0.0, 0.0), repr=False)
     _acc_noise: tuple = field(default=(0.0, 0.0, 0.0), repr=False)
     _kick: Optional[list] = field(default=None, repr=False)
     _lying: tuple[float, float] = field(default=(0.0, 0.0), repr=False)
@@ -615,6 +616,7 @@ class World:
         agent.getting_up_s_left = agent.kick_s_left = 0.0
         agent._kick = None
         agent.torso_roll = agent.torso_pitch = 0.0
+        agent._last_tilt = (0.0, 0.0)  # a beam is no motion the gyroscope sees
         agent.torso_height = agent.standing_torso_height
 
     @staticmethod
@@ -660,7 +662,9 @@ class World:
         agents = list(self.agents.values())
         b = self.ball
         self.ball_previous = (b.x, b.y, b.z)
-        tilts = [(a.torso_roll, a.torso_pitch) for a in agents]
+        # the tilt at the end of the last step, so that a fall between steps (knock_down) is in this
+        # step's rate, as a real gyroscope sees every fall
+        tilts = [a._last_tilt for a in agents]
         if agents:
             acc_noise = (self._imu_rng.standard_normal((len(agents), 3)) * self.params.walk_acc_noise_mps2).tolist()
             for agent, eps in zip(agents, acc_noise):
@@ -672,6 +676,7 @@ class World:
         for a, (roll, pitch) in zip(agents, tilts):
             a.torso_roll_rate = (a.torso_roll - roll) / dt
             a.torso_pitch_rate = (a.torso_pitch - pitch) / dt
+            a._last_tilt = (a.torso_roll, a.torso_pitch)
         self._step_ball(agents, dt, events)
         return events
 
