@@ -68,7 +68,7 @@ def test_the_json_has_the_issue_4_shape_with_finite_numbers(quick):
                 value = metrics[key]
                 assert isinstance(value, float) and math.isfinite(value) and value >= 0.0, (name, scenario, key)
             recovery = metrics["recovery_s"]
-            if scenario in ("kidnap", "fall"):
+            if scenario in ("kidnap", "fall", "walking_real"):
                 # null only when the filter never recovered, and then it says so
                 assert recovery is None or (math.isfinite(recovery) and recovery >= 0.0)
                 assert metrics["recovered"] is (recovery is not None)
