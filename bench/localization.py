@@ -77,7 +77,7 @@ degrees.
 ``recovery_s``: kidnap: the time from the first perception after the move
 until the first cycle from which on the position error stays below
 ``RECOVERED_M`` (0.1 m) to the end of the run (0.0 when it never exceeded
-it). Fall: the same, counted from the first perception after the get-up
+it). Fall and walking_real: the same, counted from the first perception after the get-up
 has finished (the robot stands again; the localizer ignores vision while
 lying, resumes it during the get-up once the torso tilts less than 45
 degrees, and suspects a move when the robot is up). Errors while lying and

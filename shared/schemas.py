@@ -197,7 +197,11 @@ class Pose(Message):
     """A self-localization estimate: the body's ground pose in the team frame.
 
     ``cov`` is the row-major 3x3 covariance of (x m, y m, theta rad);
-    ``confidence`` in [0, 1].
+    ``confidence`` in [0, 1]. ``tilt``: the torso's (roll, pitch) in radians
+    at this percept as the localizer estimated it (gyro, accelerometer and the
+    frame's ground plane; roll positive = left side up, pitch positive = nose
+    down), for the other consumers of the same percept's camera chain; None
+    when not given.
     """
 
     KIND: ClassVar[str] = "pose"
@@ -208,6 +212,7 @@ class Pose(Message):
     theta: float
     cov: tuple[float, ...] = (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0)
     confidence: float = 0.0
+    tilt: Optional[tuple[float, float]] = None
 
 
 @dataclass(frozen=True, slots=True)

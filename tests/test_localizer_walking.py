@@ -42,3 +42,32 @@ def test_without_levelling_the_frames_the_pitched_head_loses_the_robot():
     params = LocalizerParams(**{**default_params("simspark").__dict__, "level_frames": False})
     off = score_localization(str(WALKING), replay_localization(str(WALKING), "simspark", params))
     assert off["xy_rmse_m"] > 0.03
+
+
+def test_the_tracker_sees_the_ball_from_the_walking_robot_with_the_localizers_tilt():
+    """The tracker takes the levelled tilt from the pose: the ball within centimetres while walking
+    (with its own accelerometer-and-gyro tilt alone: median 3.2 cm, RMSE 5.2 cm)."""
+    import gzip
+    import json
+    import math
+
+    from services.tracker.replay import replay_tracking
+
+    with gzip.open(WALKING, "rt", encoding="utf-8") as lines:
+        records = [json.loads(line) for line in lines]
+    errors = []
+    for result in replay_tracking(str(WALKING), "simspark"):
+        record = records[result["i"]]
+        truth = record["truth"]
+        if (
+            "(B " not in record["raw"].split("(See", 1)[-1]
+            or not record["has_see"]
+            or truth["torso_tilt_deg"] > 20.0
+            or truth["stale_cycles"] != 0
+            or result["ball"] is None
+        ):
+            continue
+        errors.append(math.hypot(result["ball"]["x"] - truth["ball_xyz"][0], result["ball"]["y"] - truth["ball_xyz"][1]))
+    errors.sort()
+    assert len(errors) > 700
+    assert errors[len(errors) // 2] < 0.015

@@ -44,6 +44,7 @@ def full_percept() -> Percept:
     [
         full_percept(),
         Pose(AGENT, 7, 1.0, -2.0, 0.3, confidence=0.9),
+        Pose(AGENT, 7, 1.0, -2.0, 0.3, confidence=0.9, tilt=(0.01, -0.03)),
         Action(AGENT, 8, walk=(0.5, 0.0, 0.1), head=(0.2, -0.1)),
         GroundTruth(1, 0.02, 0.0, "BeforeKickOff", (0, 0, 0.04), (0, 0, 0), [AgentTruth("A", "left", 1, 0, 0, 0)]),
     ],

@@ -271,7 +271,8 @@ class PoseEstimate:
     truth (>= 0.5 vouches for it). ``lost`` when the filter has no
     trustworthy hypothesis. ``vision_frames``: vision frames used since the
     current hypothesis started (a reset, a kidnap, a beam).
-    ``camera_height`` (m) is the estimated camera height above the ground.
+    ``camera_height`` (m) is the estimated camera height above the ground;
+    ``tilt`` the torso's (roll, pitch) in radians.
     """
 
     x: float
@@ -283,6 +284,9 @@ class PoseEstimate:
     lost: bool
     vision_frames: int
     camera_height: float = float("nan")
+    #: the torso's (roll, pitch) rad at this percept (shared.attitude conventions), levelled by
+    #: the frame when it had vision
+    tilt: Optional[tuple[float, float]] = None
 
 
 @dataclass
@@ -831,6 +835,7 @@ class Localizer:
             lost=bool(lost),
             vision_frames=vision_frames,
             camera_height=camera_height,
+            tilt=(float(self._attitude.roll), float(self._attitude.pitch)),
         )
 
     def _confidence(self, cov: np.ndarray, p_right: float, explained: float) -> float:

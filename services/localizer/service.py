@@ -128,6 +128,7 @@ class LocalizerService(Service):
                     theta=float(est.theta),
                     cov=tuple(float(v) for v in np.asarray(est.cov).ravel()),
                     confidence=float(est.confidence),
+                    tilt=est.tilt,
                 )
             )
 

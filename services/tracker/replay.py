@@ -77,7 +77,7 @@ def replay_tracking(path: str, server: str = "simspark") -> Iterator[dict]:
                 localizer.beam(*record.beam)
             percept = parse(record.raw.encode(), agent)
             pose = localizer.update(percept)
-            tracker.on_percept(percept, (pose.x, pose.y, pose.theta, pose.cov))
+            tracker.on_percept(percept, (pose.x, pose.y, pose.theta, pose.cov, pose.tilt))
         except TrackerInputError as exc:
             raise ReplayError(f"{path}:{record.i + 1}: refused by the tracker: {exc}") from None
         except ReplayError as exc:

@@ -58,18 +58,32 @@ __all__ = [
 ]
 
 
+def pose_tilt(pose: Pose | tuple | list | np.ndarray) -> tuple[float, float] | None:
+    """The torso's (roll, pitch) rad the localizer gave with ``pose`` (a Pose's ``tilt``, or the
+    fifth item of a tuple), or None: finite, or it is not used."""
+    tilt = pose.tilt if isinstance(pose, Pose) else (pose[4] if isinstance(pose, (tuple, list)) and len(pose) == 5 else None)
+    if tilt is None:
+        return None
+    try:
+        roll, pitch = (float(v) for v in tilt)
+    except (TypeError, ValueError):
+        raise TrackerInputError(f"pose tilt must be (roll, pitch), got {tilt!r}") from None
+    return (roll, pitch) if math.isfinite(roll) and math.isfinite(pitch) else None
+
+
 def pose_arrays(pose: Pose | tuple | list | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The body pose (x, y, theta) and its 3x3 covariance from what the localizer gives.
 
     Accepts a :class:`~shared.schemas.Pose`, ``(x, y, theta)`` (covariance
-    zero: an exact pose) or ``(x, y, theta, cov)`` with ``cov`` 3x3 or 9
-    row-major values. Raises :class:`TrackerInputError` otherwise.
+    zero: an exact pose), ``(x, y, theta, cov)`` with ``cov`` 3x3 or 9
+    row-major values, or ``(x, y, theta, cov, tilt)`` (:func:`pose_tilt`).
+    Raises :class:`TrackerInputError` otherwise.
     """
     if isinstance(pose, Pose):
         mean, cov = (pose.x, pose.y, pose.theta), pose.cov
-    elif isinstance(pose, (tuple, list, np.ndarray)) and len(pose) in (3, 4):
+    elif isinstance(pose, (tuple, list, np.ndarray)) and len(pose) in (3, 4, 5):
         mean = tuple(pose[:3])
-        cov = pose[3] if len(pose) == 4 else np.zeros((3, 3))
+        cov = pose[3] if len(pose) >= 4 else np.zeros((3, 3))
     else:
         raise TrackerInputError(f"pose must be a Pose, (x, y, theta) or (x, y, theta, cov); got {pose!r}")
     try:
@@ -208,7 +222,11 @@ class WorldTracker:
             self.counters["vision_without_pose"] += 1
             return
         mean, cov = pose_arrays(pose)
-        cam_pos, cam_rot = camera_from_joints(self.robot, percept.joints_rad, attitude=attitude)
+        # the localizer's tilt has this frame's ground plane in it; the tracker's own filter is the fallback
+        tilt = pose_tilt(pose)
+        cam_pos, cam_rot = camera_from_joints(
+            self.robot, percept.joints_rad, attitude=tilt if tilt is not None else attitude
+        )
 
         # One projection for the ball and every body part of every robot seen.
         polars: list[tuple[float, float, float]] = []
