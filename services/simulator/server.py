@@ -91,6 +91,9 @@ class SimulatorSettings:
     #: stop the server after this much simulated time (0: run until stopped)
     stop_after_s: float = 0.0
     max_frame_bytes: int = 65536
+    #: the robots' torsos sway, lean and jolt as a real walk's do, and no odometry is sent, as on
+    #: the real servers (services.simulator.world.WorldParams.real_walk); off: an upright torso and ODO
+    real_walk: bool = False
     #: SimSpark's setSenseMyPos/Orien/BallPos: ground truth inside perceptions
     sense_truth: bool = False
     publish_truth: bool = True
@@ -142,7 +145,8 @@ class SimulatorService(Service):
         self.settings = settings
         self.field: FieldModel = field_by_name(settings.field)
         seeds = np.random.SeedSequence(settings.seed).spawn(2)
-        self.world = World(self.field, WorldParams(), np.random.default_rng(seeds[0]))
+        world_params = WorldParams.real_walk() if settings.real_walk else WorldParams()
+        self.world = World(self.field, world_params, np.random.default_rng(seeds[0]))
         self.vision = VisionSensor(
             self.field, VisionParams(noise=settings.vision_noise), np.random.default_rng(seeds[1])
         )
