@@ -304,16 +304,21 @@ _FALL_AT = 0.3
 _GET_UP_DELAY_S = 0.2
 
 
-def _fall(world: World, t: float, duration: float) -> Optional[str]:
-    world.command_walk(*ME, 0.4, 0.0, 0.0)
-    _scan_head(world, ME, t)
-    fall_cycle = _cycle(_FALL_AT * duration)
+def _knock_down_and_get_up(world: World, t: float, fall_s: float) -> Optional[str]:
+    """Knock the agent down at ``fall_s`` and send get-up ``_GET_UP_DELAY_S`` later; the event caused."""
+    fall_cycle = _cycle(fall_s)
     if _cycle(t) == fall_cycle:
         world.knock_down(*ME)
         return KNOCKED_DOWN
     if _cycle(t) == fall_cycle + _cycle(_GET_UP_DELAY_S):
         world.command_get_up(*ME)
     return None
+
+
+def _fall(world: World, t: float, duration: float) -> Optional[str]:
+    world.command_walk(*ME, 0.4, 0.0, 0.0)
+    _scan_head(world, ME, t)
+    return _knock_down_and_get_up(world, t, _FALL_AT * duration)
 
 
 #: the head pitched down as the walking recording's agent holds it (rad, positive up)
@@ -325,13 +330,7 @@ def _walking_real(world: World, t: float, duration: float) -> Optional[str]:
     world.command_walk(*ME, *_segments(t, duration, _WALK_PATH))
     pan = _BEHAVIOUR.scan_amplitude * math.sin(2.0 * math.pi * t / _BEHAVIOUR.scan_period_s)
     world.command_head(*ME, pan, _REAL_WALK_TILT)
-    fall_cycle = _cycle(0.4 * duration)
-    if _cycle(t) == fall_cycle:
-        world.knock_down(*ME)
-        return KNOCKED_DOWN
-    if _cycle(t) == fall_cycle + _cycle(_GET_UP_DELAY_S):
-        world.command_get_up(*ME)
-    return None
+    return _knock_down_and_get_up(world, t, 0.4 * duration)
 
 
 def _no_setup(world: World) -> None:
