@@ -408,8 +408,10 @@ def process_specs(
                 "agent_io": {
                     "server": server_url,
                     # A real server carries say/hear itself and publishes no clock: one agent does.
+                    # The embedded server has the walk, kick and get-up effectors, with or without
+                    # the odometry that "auto" would tell them by (simulator.real_walk sends none).
                     **(
-                        {}
+                        {"effectors": "extended"}
                         if embedded_ports is not None
                         else {"server_channel": True, "publish_clock": team is plan.teams[0] and unum == 1}
                     ),
