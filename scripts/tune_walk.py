@@ -8,10 +8,11 @@ law and action delay), and write the best as a versioned parameter file.
 
 Needs ``pip install -e '.[mujoco,tune]'``. One process, no pool (the
 machine is shared). The cost of a parameter vector is the sum over the
-scenarios (``SCENARIOS``: forward, backward, sideways, turning, and a
-seeded sequence of changing commands ending in a stop) of
+scenarios (:func:`scenarios`: forward, backward, sideways, turning, an
+arc, and two seeded sequences of changing commands ending in a stop) of
 
-* a fall: 10 + 10 × the fraction of the run not walked;
+* a fall: 10 + 10 × the fraction of the run not walked (the command
+  sequences ending in a stop count a fall double);
 * otherwise the tracking error of the sustained velocity from 3 s on:
   ``|v - v_cmd| / 0.1 m/s`` per axis and ``|ω - ω_cmd| / 0.3 rad/s``
   (each scenario's own target counts double).
@@ -96,11 +97,13 @@ def _const(cmd):
 
 def scenarios(seconds: float, seed: int):
     return [
-        ("forward", _const((0.6, 0.0, 0.0)), (0.6, 0.0, 0.0)),
-        ("backward", _const((-0.35, 0.0, 0.0)), (-0.35, 0.0, 0.0)),
+        ("forward", _const((0.7, 0.0, 0.0)), (0.7, 0.0, 0.0)),
+        ("backward", _const((-0.4, 0.0, 0.0)), (-0.4, 0.0, 0.0)),
         ("sideways", _const((0.0, 0.3, 0.0)), (0.0, 0.3, 0.0)),
         ("turn", _const((0.0, 0.0, 1.2)), (0.0, 0.0, 1.2)),
+        ("arc", _const((0.4, 0.0, -0.6)), (0.4, 0.0, -0.6)),
         ("sequence", _sequence(seed, seconds), None),
+        ("sequence2", _sequence(seed + 1000, seconds), None),
     ]
 
 
@@ -111,7 +114,7 @@ def evaluate(params: WalkParams, sim: OfflineT1, seconds: float, seed: int) -> t
         r = run(walk, sim, schedule, seconds)
         walked = (len(r["pos"]) - 1) * sim.timestep
         if r["fell"] is not None:
-            cost = 10.0 + 10.0 * (1.0 - walked / seconds)
+            cost = (10.0 + 10.0 * (1.0 - walked / seconds)) * (2.0 if target is None else 1.0)
             report[name] = {"fell_s": round(walked, 2)}
         elif target is None:
             # the sequence: it must not fall, and it must end standing still

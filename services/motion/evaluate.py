@@ -4,8 +4,8 @@ in, the torso's path and the measured speeds out. Used by the tuner
 ``experiments/motion-t1/``.
 
 Measured from the exact torso pose (world frame): speeds are the torso's
-displacement over the measuring window expressed in the robot's starting
-heading frame (m/s), the turn rate the unwrapped yaw change (rad/s); a fall
+displacement over the measuring window, each cycle's step turned into that
+cycle's heading frame (m/s), the turn rate the unwrapped yaw change (rad/s); a fall
 is the torso's z axis more than 60 deg from vertical or the torso origin
 below 0.35 m.
 """
@@ -35,7 +35,8 @@ def run(walk: Walk, sim: OfflineT1, schedule: Callable[[float], tuple[float, flo
     then walk with ``schedule(t) -> (vx, vy, ω)`` for ``seconds``.
 
     Returns ``pos`` (K+1, 3), ``yaw`` (K+1,) unwrapped, ``fell`` (cycle or
-    None), ``ms_per_cycle`` (the walk's CPU time per cycle)."""
+    None), ``ms_per_cycle`` (the walk's CPU time per cycle: this thread's
+    CPU clock, so a busy machine does not inflate it)."""
     obs = sim.reset()
     walk.reset(obs.q_deg if start_at_zero_joints else None)
     n = int(round(seconds / sim.timestep))
@@ -49,14 +50,14 @@ def run(walk: Walk, sim: OfflineT1, schedule: Callable[[float], tuple[float, flo
     for k in range(n):
         t = k * sim.timestep
         vx, vy, w = schedule(t)
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         walk.command(vx, vy, w)
         if feedback:
             np.radians(obs.gyro_dps, out=gyro)
             cmd = walk.step(gyro, obs.acc)
         else:
             cmd = walk.step(None)
-        spent += time.perf_counter() - t0
+        spent += time.thread_time() - t0
         obs = sim.cycle(cmd)
         p, qt = sim.torso_pose()
         pos[k + 1] = p
@@ -71,15 +72,18 @@ def run(walk: Walk, sim: OfflineT1, schedule: Callable[[float], tuple[float, flo
 
 
 def speed(result: dict, t0: float, t1: float, dt: float = 0.02) -> tuple[float, float, float]:
-    """Mean (vx, vy) in the starting heading's frame (m/s) and ω (rad/s) over [t0, t1] s."""
+    """Mean (vx, vy) in the robot's own heading frame (m/s; each cycle's
+    displacement turned by that cycle's yaw) and ω (rad/s) over [t0, t1] s."""
     pos, yaw = result["pos"], result["yaw"]
     a, b = int(round(t0 / dt)), min(int(round(t1 / dt)), len(pos) - 1)
     if b <= a:
         return 0.0, 0.0, 0.0
-    d = pos[b] - pos[a]
-    c, s = math.cos(yaw[0]), math.sin(yaw[0])
+    d = np.diff(pos[a:b + 1, :2], axis=0)
+    h = 0.5 * (yaw[a:b] + yaw[a + 1:b + 1])
+    c, s = np.cos(h), np.sin(h)
     T = (b - a) * dt
-    return (c * d[0] + s * d[1]) / T, (-s * d[0] + c * d[1]) / T, (yaw[b] - yaw[a]) / T
+    return (float(np.sum(c * d[:, 0] + s * d[:, 1])) / T, float(np.sum(-s * d[:, 0] + c * d[:, 1])) / T,
+            (yaw[b] - yaw[a]) / T)
 
 
 def constant(vx: float, vy: float, w: float, ramp_s: float = 0.0):
