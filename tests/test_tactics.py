@@ -60,6 +60,17 @@ def test_fallen_players_get_up_whatever_their_role():
         assert a.get_up and a.walk == (0.0, 0.0, 0.0) and a.kick is None
 
 
+def test_a_steps_jolt_on_the_accelerometer_is_no_fall_when_the_localizers_tilt_says_upright():
+    """A walking robot's single accelerometer sample can point anywhere; the pose's filtered tilt decides."""
+    me = agent()
+    upright = dataclasses.replace(pose(me, 0, 0, 0), tilt=(0.02, 0.05))
+    a = decide_action(me, FIELD, percept(me, acc=ON_ITS_BACK), upright, world(me, (1, 0)), Role.HERO, (0.0, 0.0))
+    assert not a.get_up
+    lying = dataclasses.replace(pose(me, 0, 0, 0), tilt=(0.0, -1.5))
+    a = decide_action(me, FIELD, percept(me), lying, world(me, (1, 0)), Role.HERO, (0.0, 0.0))
+    assert a.get_up
+
+
 def test_hero_behind_and_aligned_near_goal_kicks_toward_goal():
     me = agent()
     ball = (11.5, 0.5)

@@ -188,7 +188,7 @@ class CoordinatorService(Service):
                 (pose.x, pose.y, pose.theta, pose.confidence) if pose is not None else None,
                 (ball.x, ball.y) if ball is not None else None,
                 bool(ball is not None and ball.seen),
-                is_fallen(percept, self.params),
+                is_fallen(percept, self.params, pose),
                 roles,
                 vote.hero if vote is not None else None,
                 vote.weight if vote is not None else 0.0,

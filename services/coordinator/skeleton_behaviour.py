@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 from shared.field import GOALIE_UNUM, FieldModel, wrap_angle
 from shared.geometry import torso_tilt_from_acc
@@ -73,8 +74,12 @@ def kickoff_position(field: FieldModel, unum: int, players: int) -> tuple[float,
     return (-hl / 2, 0.0, 0.0)
 
 
-def is_fallen(percept: Percept, params: BehaviourParams) -> bool:
-    roll, pitch = torso_tilt_from_acc(percept.acc_mps2)
+def is_fallen(percept: Percept, params: BehaviourParams, pose: Optional[Pose] = None) -> bool:
+    """Whether the torso tilts beyond ``params.fallen_tilt``: by the localizer's filtered tilt
+    (``pose.tilt``) when the pose carries one, else by this percept's accelerometer alone, which a
+    walking robot's step can point anywhere for one sample."""
+    tilt = pose.tilt if pose is not None else None
+    roll, pitch = tilt if tilt is not None else torso_tilt_from_acc(percept.acc_mps2)
     return abs(roll) > params.fallen_tilt or abs(pitch) > params.fallen_tilt
 
 
@@ -139,7 +144,7 @@ def decide(
         if away and not beamed:
             return Action(agent, percept.cycle, beam=spot, walk=(0.0, 0.0, 0.0), head=head)
         return Action(agent, percept.cycle, walk=(0.0, 0.0, 0.0), head=head)
-    if is_fallen(percept, p):
+    if is_fallen(percept, p, pose):
         return Action(agent, percept.cycle, get_up=True, walk=(0.0, 0.0, 0.0), head=(0.0, 0.0))
     if pose is None:
         return Action(agent, percept.cycle, walk=(0.0, 0.0, 0.6), head=head)

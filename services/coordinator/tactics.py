@@ -349,7 +349,7 @@ def decide_action(
     players = field.players_per_team if players is None else players
     if percept.play_mode in BEAM_MODES:
         return skeleton_decide(agent, field, percept, pose, world, b, beamed=beamed, players=players)
-    if is_fallen(percept, b):
+    if is_fallen(percept, b, pose):
         return Action(agent, cycle, get_up=True, walk=(0.0, 0.0, 0.0), head=(0.0, 0.0))
     scan = _scan(percept.server_time_s, b)
     if pose is None:
@@ -629,7 +629,7 @@ class Tactician:
         ball_est = world.ball if world is not None else None
         ball_ok = ball_est is not None and ball_est.age_s <= p.behaviour.ball_memory_s
         ball_view = BallView.from_estimate(ball_est) if ball_ok else None
-        fallen = is_fallen(percept, p.behaviour)
+        fallen = is_fallen(percept, p.behaviour, pose)
         me = PlayerView.from_pose(pose, fallen, bool(ball_ok and ball_est.seen)) if pose is not None else None
         if me is not None:
             # Scored as the teammates score it: the message carries no heading, so they assume it faces
