@@ -785,7 +785,7 @@ def level_frame(
     dz: float = 0.0,
     dz_sd: float = 0.05,
     gate_sd: float = 4.0,
-    iterations: int = 3,
+    iterations: int = 2,
 ) -> tuple[FrameObservations, LevelFit]:
     """Correct the torso's roll and pitch from the frame itself: what is seen must lie at its known height.
 
@@ -804,10 +804,12 @@ def level_frame(
     (the attitude filter's error) and ``dz ~ N(dz, dz_sd^2)`` (the camera's
     height above the model) is solved ``iterations`` times, each about the
     corrected points, dropping observations more than ``gate_sd`` sd (plus
-    1 cm) from the fit. The returned frame has every point and covariance
-    rotated by the correction and the camera pose with them; ``dz`` is left
-    to the pose estimate. Points spread in one direction only leave the
-    other tilt at its prior.
+    1 cm) from the fit. The returned frame has every point rotated by the
+    correction and the camera pose with it; the covariances stay as they are
+    (a correction of a few degrees turns their ellipsoids by as much, which
+    changes a likelihood only to second order); ``dz`` is left to the pose
+    estimate. Points spread in one direction only leave the other tilt at
+    its prior.
     """
     z_known = np.concatenate((frame.landmark_field[:, 2], np.zeros(frame.n_line_points)))
     points = np.concatenate((frame.landmark_body, frame.line_body))
@@ -847,9 +849,7 @@ def level_frame(
     leveled = replace(
         frame,
         landmark_body=moved(frame.landmark_body),
-        landmark_cov=rotation @ frame.landmark_cov @ rotation.T,
         line_body=moved(frame.line_body),
-        line_cov=rotation @ frame.line_cov @ rotation.T,
         camera_position=moved(frame.camera_position),
         camera_rotation=rotation @ frame.camera_rotation,
     )
