@@ -9,7 +9,7 @@ law and action delay), and write the best as a versioned parameter file.
 Needs ``pip install -e '.[mujoco,tune]'``. One process, no pool (the
 machine is shared). The cost of a parameter vector is the sum over the
 scenarios (:func:`scenarios`: forward, backward, sideways, turning, an
-arc, and two seeded sequences of changing commands ending in a stop) of
+arc, and three seeded sequences of changing commands ending in a stop) of
 
 * a fall: 10 + 10 × the fraction of the run not walked (the command
   sequences ending in a stop count a fall double);
@@ -66,18 +66,19 @@ SPACE = {
 }
 
 #: Limits the tuned walk states (the coordinator plans with them).
-PROFILE = {"vx_max": 0.7, "vx_min": -0.45, "vy_max": 0.35, "omega_max": 1.3}
+PROFILE = {"vx_max": 0.7, "vx_min": -0.45, "vy_max": 0.35, "omega_max": 2.0}
 
 
 def _sequence(seed: int, seconds: float):
-    """A command changed every 1-3 s at random within the profile, 0 for the last 2 s."""
+    """A command changed every 1-3 s at random within the profile's box (the
+    walk scales it into its ellipsoid), 0 for the last 2 s."""
     rng = np.random.default_rng(seed)
     times, cmds, t = [], [], 0.5
     while t < seconds - 2.0:
         times.append(t)
-        cmds.append((rng.uniform(PROFILE["vx_min"], PROFILE["vx_max"]) * 0.8,
-                     rng.uniform(-1, 1) * PROFILE["vy_max"] * 0.6,
-                     rng.uniform(-1, 1) * PROFILE["omega_max"] * 0.6))
+        cmds.append((rng.uniform(PROFILE["vx_min"], PROFILE["vx_max"]),
+                     rng.uniform(-1, 1) * PROFILE["vy_max"],
+                     rng.uniform(-1, 1) * PROFILE["omega_max"]))
         t += rng.uniform(1.0, 3.0)
     times.append(seconds - 2.0)
     cmds.append((0.0, 0.0, 0.0))
@@ -100,10 +101,11 @@ def scenarios(seconds: float, seed: int):
         ("forward", _const((0.7, 0.0, 0.0)), (0.7, 0.0, 0.0)),
         ("backward", _const((-0.4, 0.0, 0.0)), (-0.4, 0.0, 0.0)),
         ("sideways", _const((0.0, 0.3, 0.0)), (0.0, 0.3, 0.0)),
-        ("turn", _const((0.0, 0.0, 1.2)), (0.0, 0.0, 1.2)),
+        ("turn", _const((0.0, 0.0, 2.0)), (0.0, 0.0, 2.0)),
         ("arc", _const((0.4, 0.0, -0.6)), (0.4, 0.0, -0.6)),
         ("sequence", _sequence(seed, seconds), None),
         ("sequence2", _sequence(seed + 1000, seconds), None),
+        ("sequence3", _sequence(seed + 2000, seconds), None),
     ]
 
 

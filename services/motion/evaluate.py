@@ -117,9 +117,10 @@ def random_commands(seed: int, seconds: float, profile: dict):
     return f
 
 
-def measure(params_path: str | None = None, seconds: float = 20.0, seeds: int = 5) -> dict:
+def measure(params_path: str | None = None, seconds: float = 20.0, seeds: int = 5, first_seed: int = 0) -> dict:
     """The offline figures: each scenario ``seconds`` long, speeds sustained
-    over the 10 s from 5 s on, ``seeds`` runs of random commands."""
+    over the 10 s from 5 s on, ``seeds`` runs of random commands (seeds
+    ``first_seed`` ...)."""
     from services.motion.walk import load_params
 
     p = load_params(params_path)
@@ -139,11 +140,11 @@ def measure(params_path: str | None = None, seconds: float = 20.0, seeds: int = 
         out[name] = {"command": cmd, "fell_s": None if r["fell"] is None else round(r["fell"] * sim.timestep, 2),
                      "vx_mps": round(v[0], 3), "vy_mps": round(v[1], 3), "turn_dps": round(math.degrees(v[2]), 1)}
     falls = []
-    for seed in range(seeds):
+    for seed in range(first_seed, first_seed + seeds):
         r = run(walk, sim, random_commands(seed, seconds, profile), seconds)
         ms.append(r["ms_per_cycle"])
         falls.append(None if r["fell"] is None else round(r["fell"] * sim.timestep, 2))
-    out["random_commands"] = {"runs": seeds, "falls": sum(f is not None for f in falls), "fell_s": falls}
+    out["random_commands"] = {"runs": seeds, "first_seed": first_seed, "falls": sum(f is not None for f in falls), "fell_s": falls}
     out["motion_ms_per_cycle"] = round(float(np.mean(ms)), 3)
     return out
 
@@ -155,6 +156,7 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description="the walk's figures in the offline T1")
     ap.add_argument("--params", default=None, help="parameter file (default services/motion/params/t1_walk.json)")
     ap.add_argument("--seconds", type=float, default=20.0)
-    ap.add_argument("--seeds", type=int, default=5, help="random-command runs (seeds 0..N-1)")
+    ap.add_argument("--seeds", type=int, default=5, help="random-command runs")
+    ap.add_argument("--first-seed", type=int, default=0, help="seed of the first random-command run")
     a = ap.parse_args()
-    print(json.dumps(measure(a.params, a.seconds, a.seeds)))
+    print(json.dumps(measure(a.params, a.seconds, a.seeds, a.first_seed)))

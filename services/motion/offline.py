@@ -126,15 +126,22 @@ class OfflineT1:
         self._s_pos = sensor("torso_pos")
         self._s_quat = sensor("torso_quat")
         self._pending: np.ndarray | None = None
+        # the compiled gains, which a joining agent starts with (the server recompiles on every join)
+        self._gain0 = m.actuator_gainprm.copy()
+        self._bias0 = m.actuator_biasprm.copy()
         self.reset()
 
     # -- state -------------------------------------------------------------
 
     def reset(self, x: float = 0.0, y: float = 0.0, theta: float = 0.0, q_deg: np.ndarray | None = None) -> Observation:
         """Beam: the torso at (x, y, base height) turned by theta (rad, about z),
-        every joint at ``q_deg`` (default 0) at rest; the ball parked away."""
+        every joint at ``q_deg`` (default 0) at rest; the ball parked away; the
+        gains those of a freshly joined agent, so a run does not depend on the
+        one before it."""
         mj, m, d = self._mj, self.model, self.data
         mj.mj_resetData(m, d)
+        m.actuator_gainprm[:] = self._gain0
+        m.actuator_biasprm[:] = self._bias0
         d.qpos[self._root_q:self._root_q + 3] = (x, y, self.base_height)
         d.qpos[self._root_q + 3:self._root_q + 7] = (math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2))
         d.qpos[self._ball_q:self._ball_q + 3] = BALL_PARK

@@ -340,10 +340,27 @@ class Walk:
     # -- the cycle -------------------------------------------------------------
 
     def command(self, vx: float, vy: float, omega: float) -> None:
-        """Ask for (vx m/s, vy m/s, ω rad/s), clamped to the walk's limits."""
+        """Ask for (vx m/s, vy m/s, ω rad/s): each clamped to its limit, then the
+        three scaled together into the ellipsoid ``(vx/vx_lim)² + (vy/vy_max)²
+        + (ω/omega_max)² <= 1`` (``vx_lim`` is vx_max forward, −vx_min
+        backward), since the limits hold one axis at a time and the walk falls
+        combining all three at their maxima."""
         p = self.p
-        self.target = [min(p.vx_max, max(p.vx_min, vx)), min(p.vy_max, max(-p.vy_max, vy)),
-                       min(p.omega_max, max(-p.omega_max, omega))]
+        vx = min(p.vx_max, max(p.vx_min, vx))
+        vy = min(p.vy_max, max(-p.vy_max, vy))
+        omega = min(p.omega_max, max(-p.omega_max, omega))
+        lim = p.vx_max if vx >= 0.0 else -p.vx_min
+        r2 = 0.0
+        if lim > 0.0:
+            r2 += (vx / lim) ** 2
+        if p.vy_max > 0.0:
+            r2 += (vy / p.vy_max) ** 2
+        if p.omega_max > 0.0:
+            r2 += (omega / p.omega_max) ** 2
+        if r2 > 1.0:
+            k = 1.0 / math.sqrt(r2)
+            vx, vy, omega = vx * k, vy * k, omega * k
+        self.target = [vx, vy, omega]
 
     def step(self, gyro: np.ndarray | None = None, acc: np.ndarray | None = None) -> np.ndarray:
         """Advance 20 ms; ``gyro`` is the torso's rate in rad/s and ``acc`` the
