@@ -2,17 +2,17 @@
 to the live rcssservermj.
 
 One T1 walks on the real server (``python -m rcsssmj --no-render
---no-realtime``, sync mode) with the tuned walk, closed-loop on the
+--no-realtime``, sync mode, started by :func:`services.motion.live.walk_live`)
+with the tuned walk, closed-loop on the
 server's gyro and accelerometer; every joint command it sent is recorded
 exactly as the server parses it (the text's numbers, degrees → radians).
 The same commands are then replayed open-loop on the offline model from the
 same beam, and the two torso paths (the server's ground-truth ``pos``
 against the offline model's torso site) must stay within
 :data:`PATH_BOUND_M` of each other, the heading within
-:data:`YAW_BOUND_DEG`. The server is started and the agent joins after its
-first monitor frame exactly as ``tests/test_mujoco_server.py`` does (an
-rcsssmj 0.2.1 bug crashes an agent that joins before the first physics
-step).
+:data:`YAW_BOUND_DEG`. The agent joins after the monitor's first frame, as
+``tests/test_mujoco_server.py`` does (an rcsssmj 0.2.1 bug crashes an
+agent that joins before the first physics step).
 
 Alignment: the beam and the first joint command travel in one message;
 the server performs both before the physics step that follows, so the
@@ -22,11 +22,8 @@ offline row ``j`` is the server's ``j``-th perception after the beam's.
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 import json
 import math
-import re
 
 import numpy as np
 import pytest
@@ -36,92 +33,27 @@ pytest.importorskip("rcsssmj", reason="rcssservermj is not installed (pip instal
 pytest.importorskip("scipy")
 
 from services.motion.evaluate import yaw_of  # noqa: E402
+from services.motion.live import walk_live  # noqa: E402
 from services.motion.offline import OfflineT1  # noqa: E402
 from services.motion.walk import Walk, load_params  # noqa: E402
-from shared.framing import read_frame, write_frame  # noqa: E402
-from test_mujoco_server import connect_monitor, start_server, stop_server  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
-MAX_FRAME = 1 << 24
 BEAM = (-5.0, 1.0, 0.0)           # team frame of the left team: x, y, theta (rad)
 STAND_S, WALK_S, CYCLES = 1.0, 4.0, 300
 COMMAND = (0.5, 0.0, 0.3)         # m/s, m/s, rad/s: a forward arc
 PATH_BOUND_M = 0.05
 YAW_BOUND_DEG = 5.0
 
-_NUM = r"(-?[0-9.eE+-]+)"
-_GYR = re.compile(rf"\(GYR \(n torso_gyro\) ?\(rt {_NUM} {_NUM} {_NUM}\)\)")
-_ACC = re.compile(rf"\(ACC \(n torso_acc\) ?\(a {_NUM} {_NUM} {_NUM}\)\)")
-_POS = re.compile(rf"\(pos \(n torso_pos\) ?\(p {_NUM} {_NUM} {_NUM}\)\)")
-_QUAT = re.compile(rf"\(quat \(n torso_quat\) ?\(q {_NUM} {_NUM} {_NUM} {_NUM}\)\)")
 
-
-def _vec(pattern: re.Pattern, text: str) -> np.ndarray:
-    m = pattern.search(text)
-    assert m is not None, f"no {pattern.pattern[:12]} in the perception"
-    return np.array([float(v) for v in m.groups()])
-
-
-def _encode(names, cmd: np.ndarray) -> tuple[str, np.ndarray]:
-    """The joint commands as text, and the numbers exactly as the server reads them."""
-    parts = []
-    sent = np.zeros_like(cmd)
-    for i, name in enumerate(names):
-        fields = ["%.4f" % cmd[i, 0], "%.4f" % cmd[i, 1], "%.3f" % cmd[i, 2], "%.3f" % cmd[i, 3], "%.3f" % cmd[i, 4]]
-        sent[i] = [float(f) for f in fields]
-        parts.append(f"({name} {' '.join(fields)})")
-    return "".join(parts), sent
-
-
-async def _session(server, walk: Walk, names) -> dict:
-    monitor = await connect_monitor(server)
-    reader, writer = await asyncio.open_connection("127.0.0.1", server.agent_port)
-    sent, pos, quat = [], [], []
-    beamed = False
-    try:
-        write_frame(writer, b"(init T1 Fidelity 1)")
-        await writer.drain()
-        k = 0
-        while len(pos) < CYCLES + 1:
-            data = await asyncio.wait_for(read_frame(reader, MAX_FRAME), 30.0)
-            assert data is not None, "the server closed the agent's connection"
-            text = data.decode("ascii")
-            if beamed:
-                pos.append(_vec(_POS, text))
-                quat.append(_vec(_QUAT, text))
-            t = k * 0.02
-            walk.command(*(COMMAND if STAND_S <= t < STAND_S + WALK_S else (0.0, 0.0, 0.0)))
-            gyro = np.radians(_vec(_GYR, text))
-            cmd = walk.step(gyro if beamed else None, _vec(_ACC, text) if beamed else None)
-            message, numbers = _encode(names, cmd)
-            if not beamed:
-                message += "(beam %.3f %.3f %.3f)" % (BEAM[0], BEAM[1], math.degrees(BEAM[2]))
-                beamed = True
-            else:
-                k += 1
-            sent.append(numbers)
-            write_frame(writer, message.encode("ascii"))
-            await writer.drain()
-    finally:
-        writer.close()
-        monitor.writer.close()
-        monitor.task.cancel()
-        with contextlib.suppress(asyncio.CancelledError, Exception):
-            await monitor.task
-    return {"sent": sent, "pos": np.array(pos), "quat": np.array(quat)}
+def _schedule(t: float):
+    return COMMAND if STAND_S <= t < STAND_S + WALK_S else (0.0, 0.0, 0.0)
 
 
 @pytest.fixture(scope="module")
 def live_and_offline(tmp_path_factory):
     workdir = tmp_path_factory.mktemp("rcssservermj-fidelity")
-    walk = Walk(load_params())
-    walk.reset(np.zeros(len(walk.t1.actuators)))
-    server = start_server(workdir)
-    try:
-        live = asyncio.run(_session(server, walk, walk.t1.actuators))
-    finally:
-        stop_server(server)
+    live = walk_live(_schedule, CYCLES * 0.02, Walk(load_params()), beam=BEAM, workdir=workdir)
     sim = OfflineT1()
     sim.reset(BEAM[0], BEAM[1], BEAM[2])
     sim._pending = np.asarray(live["sent"][0])  # beam and first command act in the same step
