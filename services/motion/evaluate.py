@@ -30,14 +30,15 @@ def yaw_of(quat: np.ndarray) -> float:
 
 
 def run(walk: Walk, sim: OfflineT1, schedule: Callable[[float], tuple[float, float, float]],
-        seconds: float, *, feedback: bool = True, start_at_zero_joints: bool = True) -> dict:
-    """Beam at the origin (joints at 0, as the server's beam leaves them),
-    then walk with ``schedule(t) -> (vx, vy, ω)`` for ``seconds``.
+        seconds: float, *, feedback: bool = True, start_at_zero_joints: bool = True,
+        beam: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> dict:
+    """Beam at ``beam`` (x m, y m, theta rad; joints at 0, as the server's beam
+    leaves them), then walk with ``schedule(t) -> (vx, vy, ω)`` for ``seconds``.
 
     Returns ``pos`` (K+1, 3), ``yaw`` (K+1,) unwrapped, ``fell`` (cycle or
     None), ``ms_per_cycle`` (the walk's CPU time per cycle: this thread's
     CPU clock, so a busy machine does not inflate it)."""
-    obs = sim.reset()
+    obs = sim.reset(*beam)
     walk.reset(obs.q_deg if start_at_zero_joints else None)
     n = int(round(seconds / sim.timestep))
     pos = np.zeros((n + 1, 3))
@@ -117,34 +118,54 @@ def random_commands(seed: int, seconds: float, profile: dict):
     return f
 
 
-def measure(params_path: str | None = None, seconds: float = 20.0, seeds: int = 5, first_seed: int = 0) -> dict:
-    """The offline figures: each scenario ``seconds`` long, speeds sustained
-    over the 10 s from 5 s on, ``seeds`` runs of random commands (seeds
-    ``first_seed`` ...)."""
+def beams(seed: int, n: int) -> list[tuple[float, float, float]]:
+    """``n`` seeded beam poses in the own half (x, y m; theta rad): the walk is
+    chaotic enough that one start says little, so every figure is taken
+    from several."""
+    rng = np.random.default_rng(seed)
+    return [(float(rng.uniform(-12.0, -2.0)), float(rng.uniform(-8.0, 8.0)), float(rng.uniform(-math.pi, math.pi)))
+            for _ in range(n)]
+
+
+def measure(params_path: str | None = None, seconds: float = 20.0, seeds: int = 5, first_seed: int = 0,
+            runs: int = 3) -> dict:
+    """The offline figures: each scenario ``runs`` times ``seconds`` long from
+    seeded beams, speeds (the mean over the runs that did not fall) sustained
+    over the 10 s from 5 s on; ``seeds`` runs of random commands (seeds
+    ``first_seed`` ..., each from its own seeded beam)."""
     from services.motion.walk import load_params
 
     p = load_params(params_path)
     walk, sim = Walk(p), OfflineT1()
     profile = {"vx_max": p.vx_max, "vx_min": p.vx_min, "vy_max": p.vy_max, "omega_max": p.omega_max}
-    out: dict = {"robot": "T1", "model": "offline (rcsssmj world, server control law and delay)", "seconds": seconds}
+    out: dict = {"robot": "T1", "model": "offline (rcsssmj world, server control law and delay)",
+                 "seconds": seconds, "runs": runs}
     ms = []
     cases = {
         "forward": (p.vx_max, 0.0, 0.0), "backward": (p.vx_min, 0.0, 0.0),
         "left": (0.0, p.vy_max, 0.0), "right": (0.0, -p.vy_max, 0.0),
         "turn_left": (0.0, 0.0, p.omega_max), "turn_right": (0.0, 0.0, -p.omega_max),
     }
-    for name, cmd in cases.items():
-        r = run(walk, sim, constant(*cmd), seconds)
-        ms.append(r["ms_per_cycle"])
-        v = speed(r, 5.0, 15.0)
-        out[name] = {"command": cmd, "fell_s": None if r["fell"] is None else round(r["fell"] * sim.timestep, 2),
-                     "vx_mps": round(v[0], 3), "vy_mps": round(v[1], 3), "turn_dps": round(math.degrees(v[2]), 1)}
+    for i, (name, cmd) in enumerate(cases.items()):
+        vs, fell = [], []
+        for b in beams(1000 * (first_seed + 1) + i, runs):
+            r = run(walk, sim, constant(*cmd), seconds, beam=b)
+            ms.append(r["ms_per_cycle"])
+            if r["fell"] is None:
+                vs.append(speed(r, 5.0, 15.0))
+            else:
+                fell.append(round(r["fell"] * sim.timestep, 2))
+        v = np.mean(vs, axis=0) if vs else (math.nan, math.nan, math.nan)
+        out[name] = {"command": cmd, "falls": len(fell), "fell_s": fell,
+                     "vx_mps": round(float(v[0]), 3), "vy_mps": round(float(v[1]), 3),
+                     "turn_dps": round(math.degrees(float(v[2])), 1)}
     falls = []
     for seed in range(first_seed, first_seed + seeds):
-        r = run(walk, sim, random_commands(seed, seconds, profile), seconds)
+        r = run(walk, sim, random_commands(seed, seconds, profile), seconds, beam=beams(seed, 1)[0])
         ms.append(r["ms_per_cycle"])
         falls.append(None if r["fell"] is None else round(r["fell"] * sim.timestep, 2))
-    out["random_commands"] = {"runs": seeds, "first_seed": first_seed, "falls": sum(f is not None for f in falls), "fell_s": falls}
+    out["random_commands"] = {"runs": seeds, "first_seed": first_seed, "falls": sum(f is not None for f in falls),
+                              "fell_s": falls}
     out["motion_ms_per_cycle"] = round(float(np.mean(ms)), 3)
     return out
 
@@ -158,5 +179,6 @@ if __name__ == "__main__":
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--seeds", type=int, default=5, help="random-command runs")
     ap.add_argument("--first-seed", type=int, default=0, help="seed of the first random-command run")
+    ap.add_argument("--runs", type=int, default=3, help="runs (beams) per constant-command scenario")
     a = ap.parse_args()
-    print(json.dumps(measure(a.params, a.seconds, a.seeds, a.first_seed)))
+    print(json.dumps(measure(a.params, a.seconds, a.seeds, a.first_seed, a.runs)))

@@ -118,36 +118,54 @@ class LegIK:
         """Joint angles (rad, clipped to the limits) that put the foot frame at
         (p, R) in the torso frame; :attr:`reachable` is False when the ankle is
         beyond the leg's length (the knee is then straight)."""
-        q1, q6 = self.q[0], self.q[5]
+        q1, q6 = float(self.q[0]), float(self.q[5])
         o, a, e, c, l = self.o, self.a, self.e, self.c, self.l
         l1, l2 = self.l1, self.l2
-        Rt = R.T
+        # plain floats: a handful of 3-vectors per pass is cheaper without numpy
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+        px, py, pz = float(p[0]), float(p[1]), float(p[2])
+        ox, oy, oz = float(o[0]), float(o[1] + a[1]), float(o[2])
+        az, ex, ey0, ez0 = float(a[2]), float(e[0]), float(e[1]), float(e[2])
+        cx, cz, lx, lz = float(c[0]), float(c[2]), float(l[0]), float(l[2])
         for _ in range(passes):
             s1, c1 = math.sin(q1), math.cos(q1)
-            H = (o[0] + s1 * a[2], o[1] + a[1], o[2] + c1 * a[2])
+            hx, hy, hz = ox + s1 * az, oy, oz + c1 * az
             s6, c6 = math.sin(q6), math.cos(q6)
             # e expressed after Rx(-q6), then in T
-            ey = c6 * e[1] + s6 * e[2]
-            ez = -s6 * e[1] + c6 * e[2]
-            A = p - R @ (e[0], ey, ez)
-            w = Rt @ (A[0] - H[0], A[1] - H[1], A[2] - H[2])
-            q6 = math.atan(w[1] / w[2]) if w[2] != 0.0 else 0.0
+            ey = c6 * ey0 + s6 * ez0
+            ez = -s6 * ey0 + c6 * ez0
+            dx = px - (r00 * ex + r01 * ey + r02 * ez) - hx
+            dy = py - (r10 * ex + r11 * ey + r12 * ez) - hy
+            dz = pz - (r20 * ex + r21 * ey + r22 * ez) - hz
+            wx = r00 * dx + r10 * dy + r20 * dz
+            wy = r01 * dx + r11 * dy + r21 * dz
+            wz = r02 * dx + r12 * dy + r22 * dz
+            q6 = math.atan(wy / wz) if wz != 0.0 else 0.0
             s6, c6 = math.sin(q6), math.cos(q6)
-            uz = s6 * w[1] + c6 * w[2]
-            ux = w[0]
+            uz = s6 * wy + c6 * wz
+            ux = wx
             d2 = ux * ux + uz * uz
             cos_k = (d2 - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
             self.reachable = cos_k <= 1.0
             cos_k = min(1.0, max(-1.0, cos_k))
             q4 = self.phi + math.acos(cos_k)
             s4, c4 = math.sin(q4), math.cos(q4)
-            kx = c4 * c[0] - s4 * c[2] + l[0]
-            kz = s4 * c[0] + c4 * c[2] + l[2]
+            kx = c4 * cx - s4 * cz + lx
+            kz = s4 * cx + c4 * cz + lz
             q5 = math.atan2(-kx, -kz) - math.atan2(-ux, -uz)
-            M = R @ rot_x(-q6) @ rot_y(-(q4 + q5))
-            q2 = -math.asin(max(-1.0, min(1.0, M[1, 2])))
-            q3 = math.atan2(M[1, 0], M[1, 1])
-            q1 = math.atan2(M[0, 2], M[2, 2])
+            # M = R Rx(-q6) Ry(t), t = -(q4+q5); N = R Rx(-q6) has columns R0, c6 R1 - s6 R2,
+            # s6 R1 + c6 R2, and M's columns are cos t N0 - sin t N2, N1, sin t N0 + cos t N2
+            su, cu = math.sin(-(q4 + q5)), math.cos(-(q4 + q5))
+            n10, n11, n12 = r10, c6 * r11 - s6 * r12, s6 * r11 + c6 * r12
+            n02 = s6 * r01 + c6 * r02
+            n22 = s6 * r21 + c6 * r22
+            m10 = cu * n10 - su * n12
+            m12 = su * n10 + cu * n12
+            m02 = su * r00 + cu * n02
+            m22 = su * r20 + cu * n22
+            q2 = -math.asin(max(-1.0, min(1.0, m12)))
+            q3 = math.atan2(m10, n11)
+            q1 = math.atan2(m02, m22)
         q = self.q
         q[0], q[1], q[2], q[3], q[4], q[5] = q1, q2, q3, q4, q5, q6
         np.clip(q, self.lower, self.upper, out=q)

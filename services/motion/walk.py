@@ -190,7 +190,7 @@ class Walk:
         self.out[:, 3] = [p.kd_leg if a in legs else p.kd_arm for a in t1.actuators]
         self.i_lsr, self.i_rsr = idx("lae2"), idx("rae2")
         self.i_lsp, self.i_rsp = idx("lae1"), idx("rae1")
-        self._ramp_tab = np.zeros(max(self.ds_n, self.start_n, self.stop_n) + 1)
+        self._plan = np.zeros((max(self.step_n, self.start_n, self.stop_n) + self.pc.horizon + 1, 2))
         self.reset()
 
     # -- stance ------------------------------------------------------------
@@ -239,6 +239,8 @@ class Walk:
         self.z_to = [0.0, 0.0]
         self.seg_n, self.ramp_n = 1, 1
         self.pc.reset(0.0, 0.0)
+        self.seg_id = 0
+        self._plan_key = None
         self.cycle = 0
         self.pitch = self.p.torso_pitch
         self.roll = 0.0
@@ -309,17 +311,30 @@ class Walk:
         return WALK, new_sup, feet, c, v, z_to, z_new, self.step_n, self.ds_n, to
 
     def _fill_ref(self) -> None:
-        """The ZMP reference for the next N cycles into the preview's buffer."""
-        ref = self.pc.ref
+        """The ZMP reference for the next N cycles into the preview's buffer.
+
+        The plan from the present segment's start depends only on the state
+        at that start and on the asked command, so it is computed once per
+        segment (or command change) for the segment plus the horizon, and each
+        cycle takes its window."""
+        key = (self.seg_id, self.target[0], self.target[1], self.target[2])
+        if key != self._plan_key:
+            self._plan_key = key
+            self._plan_rows(self._plan[: self.seg_n + self.pc.horizon])
+        a = self.i + 1
+        self.pc.ref[:] = self._plan[a:a + self.pc.horizon]
+
+    def _plan_rows(self, ref: np.ndarray) -> None:
+        """Row r: the ZMP reference at the present segment's cycle r (and on into the next segments)."""
         N = ref.shape[0]
         row = 0
         mode, sup, feet, c, v = self.mode, self.sup, self.feet, self.c, self.v
-        z_from, z_to, seg_n, ramp_n, i = self.z_from, self.z_to, self.seg_n, self.ramp_n, self.i
+        z_from, z_to, seg_n, ramp_n = self.z_from, self.z_to, self.seg_n, self.ramp_n
         # the feet of the present WALK step as they will be after it (swing landed)
         if mode == WALK:
             feet = [self.swing_to, feet[1]] if sup == RIGHT else [feet[0], self.swing_to]
+        a = 0
         while row < N:
-            a = i + 1
             count = min(seg_n - a, N - row)
             if count > 0:
                 k = np.arange(a + 1, a + 1 + count, dtype=float) / ramp_n
@@ -331,7 +346,7 @@ class Walk:
                 break
             mode, sup, feet, c, v, z_from, z_to, seg_n, ramp_n, _ = self._transition(
                 mode, sup, feet, c, v, z_to, self.target)
-            i = -1
+            a = 0
             if mode == STAND:
                 ref[row:, 0] = z_to[0]
                 ref[row:, 1] = z_to[1]
@@ -380,6 +395,7 @@ class Walk:
                 self.swing_from = self.feet[1 - self.sup]
                 self.swing_to = to
             self.i = 0
+            self.seg_id += 1
         self._fill_ref()
         x = self.pc.step()
         self.cycle += 1
