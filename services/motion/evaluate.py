@@ -87,7 +87,7 @@ def speed(result: dict, t0: float, t1: float, dt: float = 0.02) -> tuple[float, 
             (yaw[b] - yaw[a]) / T)
 
 
-def constant(vx: float, vy: float, w: float, ramp_s: float = 0.0):
+def constant(vx: float, vy: float, w: float):
     """A schedule holding (vx, vy, ω) from t = 0.5 s (standing before)."""
     def f(t: float):
         return (vx, vy, w) if t >= 0.5 else (0.0, 0.0, 0.0)
