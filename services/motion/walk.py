@@ -354,6 +354,16 @@ class Walk:
 
     # -- the cycle -------------------------------------------------------------
 
+    def profile(self) -> dict:
+        """What the coordinator may ask for: the command limits (m/s, rad/s),
+        the acceleration limits (m/s², rad/s², applied per step) and the
+        step time (s). Measured speeds are in the parameter file's
+        ``measured``."""
+        p = self.p
+        return {"vx_max": p.vx_max, "vx_min": p.vx_min, "vy_max": p.vy_max, "omega_max": p.omega_max,
+                "acc_x": p.acc_x, "acc_y": p.acc_y, "acc_omega": p.acc_omega, "step_s": self.Ts,
+                "combined": "ellipsoid"}
+
     def command(self, vx: float, vy: float, omega: float) -> None:
         """Ask for (vx m/s, vy m/s, ω rad/s): each clamped to its limit, then the
         three scaled together into the ellipsoid ``(vx/vx_lim)² + (vy/vy_max)²
