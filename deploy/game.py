@@ -528,16 +528,36 @@ async def send_trainer(host: str, port: int, command: str) -> None:
             await writer.wait_closed()
 
 
-def _status_line(mon: GameMonitor, plan: GamePlan, expected_total: int, wall0: float) -> str:
+def _players_connected(mon: GameMonitor, team_name: str, side: str) -> int:
+    """How many of a team's robots are on the server: the server's count (the embedded one's clock),
+    else, for a server that is not ours and counts nothing for us, our agent_io's own."""
+    c = mon.clock
+    connected = 0 if c is None else (c.connected_left if side == "left" else c.connected_right)
+    if not connected:
+        prefix = f"{keys.ROOT}/{team_name}/agent/"
+        connected = sum(
+            1
+            for key, st in mon.status.items()
+            if key.startswith(prefix) and st.service == "agent_io" and st.gauges.get("connected") == 1.0
+        )
+    return connected
+
+
+def _status_line(
+    mon: GameMonitor, plan: GamePlan, expected_total: int, wall0: float, first: GameClock | None = None
+) -> str:
+    """One line of progress; ``t`` counts from ``first`` (a server someone else runs may be well into its time)."""
     c = mon.clock
     if c is None:
         return f"waiting for the server... services {len(mon.alive)}/{expected_total}"
     wall = time.monotonic() - wall0
-    rtf = c.sim_time_s / wall if wall > 0 else 0.0
+    played = (c.cycle - first.cycle) * 0.02 if first is not None else c.sim_time_s
+    rtf = played / wall if wall > 0 else 0.0
+    players = {t.side: _players_connected(mon, t.name, t.side) for t in plan.teams}
     return (
-        f"t={c.sim_time_s:6.1f}s/{plan.seconds:.0f}s  {c.play_mode:<14} "
+        f"t={played:6.1f}s/{plan.seconds:.0f}s  {c.play_mode:<14} "
         f"{c.team_left or 'left'} {c.score_left}:{c.score_right} {c.team_right or 'right'}  "
-        f"players {c.connected_left}+{c.connected_right}  services {len(mon.alive)}/{expected_total}  "
+        f"players {players.get('left', 0)}+{players.get('right', 0)}  services {len(mon.alive)}/{expected_total}  "
         f"x{rtf:4.1f} realtime  late {c.late_cycles}"
     )
 
@@ -617,14 +637,10 @@ def build_summary(
         ]
         io = [st for st in statuses if st.service == "agent_io"]
         team_procs = [c for n, c in sup.children.items() if n.startswith(f"{team.name}-")]
-        connected = 0
+        connected = _players_connected(mon, team.name, side)
         goals = 0
         if clock is not None:
-            connected = clock.connected_left if side == "left" else clock.connected_right
             goals = clock.score_left if side == "left" else clock.score_right
-        if not connected:
-            # A server that is not ours does not count its players for us: ask our agent_io's.
-            connected = sum(1 for st in io if st.gauges.get("connected") == 1.0)
         exp = expected[team.name]
         coordinators = [st for st in statuses if st.service == "coordinator"]
         reused = [st.gauges["plans_reused_fraction"] for st in coordinators if "plans_reused_fraction" in st.gauges]
@@ -643,6 +659,8 @@ def build_summary(
             "percepts": {
                 "published": _sum_counter(io, "percepts_published"),
                 "parse_errors": _sum_counter(io, "parse_errors"),
+                # objects left out of perceptions for a non-finite number (the perception stays)
+                "nonfinite_dropped": _sum_counter(io, "nonfinite_dropped"),
             },
             "decode_errors": _sum_counter(statuses, "decode_errors"),
             "decision_timeouts": _sum_counter(io, "decision_timeouts"),
@@ -889,7 +907,7 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
                 break
             now = time.monotonic()
             if now - last_print >= (0.5 if interactive else 5.0):
-                line = _status_line(mon, plan, expected_total, wall0)
+                line = _status_line(mon, plan, expected_total, wall0, first_clock)
                 print(("\r" + line) if interactive else line, end="" if interactive else "\n", file=sys.stderr, flush=True)
                 last_print = now
             await asyncio.sleep(0.05)
