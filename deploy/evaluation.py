@@ -439,6 +439,8 @@ class GameEvaluator:
         self.ball_err_unseen: list[float] = []
         self.ball_vel_err: list[float] = []
         self.unmatched_rows = 0
+        #: pose rows of a robot the truth says is lying (not scored)
+        self.fallen_pose_rows = 0
 
     def on_truth(self, truth: GroundTruth) -> None:
         if truth.play_mode == "PlayOn" and truth.cycle not in self._truth:
@@ -486,6 +488,10 @@ class GameEvaluator:
             if log.what == "pose":
                 me = next((a for a in truth.agents if a.side == agent.side and a.unum == agent.unum), None)
                 if me is None or len(row) < 3:
+                    continue
+                if me.fallen:
+                    # a lying torso's heading is no heading, and the localizer waits for it to stand
+                    self.fallen_pose_rows += 1
                     continue
                 tx, ty = sign * me.x, sign * me.y
                 ttheta = me.theta if sign > 0 else me.theta + math.pi
@@ -544,6 +550,8 @@ class GameEvaluator:
                 "lost_fraction": round(float(np.mean(np.array(pose) > LOST_ERROR_M)), 5) if pose else None,
                 "confident_wrong_fraction": round(self.confident_wrong / len(pose), 5) if pose else None,
                 "samples": len(pose),
+                # estimates of robots lying on the ground, left out of the figures above
+                "fallen_samples": self.fallen_pose_rows,
                 "play_modes": "all" if self.estimate_modes is None else sorted(self.estimate_modes),
                 # each agent's own figures, "<team>/<unum>" -> {...}: a bad agent does not hide in the mean
                 "per_agent": {

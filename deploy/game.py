@@ -678,6 +678,12 @@ def build_summary(
         }
         summary["teams"][side]["hero"] = hero_summary(mon, team)
         summary["teams"][side]["play"] = mon.evaluator.play_summary(side)
+        if any("motion_ms" in st.gauges for st in io):
+            # rcssservermj's motion core: the cycles it walked, and its CPU per cycle (last cycle, ms)
+            summary["teams"][side]["motion"] = {
+                "walk_cycles": _sum_counter(io, "walks"),
+                "motion_ms_max": round(max(st.gauges.get("motion_ms", 0.0) for st in io), 3),
+            }
         channel = mon.status.get(keys.team_status(team.name, "channel_emulator"))
         if channel is not None:
             summary["teams"][side]["channel"] = channel_summary(channel)

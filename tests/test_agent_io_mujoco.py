@@ -126,10 +126,12 @@ async def test_mujoco_backend_strips_truth_and_sends_what_the_server_accepts(tmp
         assert len(decoded) == len(perceptions)
         assert not any(hasattr(p, "truth") for p in decoded)
 
-        await wait_until(lambda: any(s.counters.get("unavailable_walk") for _, s in status.items), 5, "status")
+        await wait_until(lambda: any(s.counters.get("walks") for _, s in status.items), 5, "status")
         counters = status.items[-1][1].counters
         assert counters["truth_stripped"] == len(perceptions)
-        assert counters["unavailable_walk"] == len(perceptions)
+        # the motion core walks: every walk command became joint targets, none was refused
+        assert counters["walks"] == len(perceptions) and "unavailable_walk" not in counters
+        assert 0.0 < status.items[-1][1].gauges["motion_ms"] < 20.0
         say_pub.undeclare()
         act_pub.undeclare()
     finally:

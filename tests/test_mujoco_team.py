@@ -93,6 +93,10 @@ def test_compact_messages_are_heard_and_decoded_by_teammates(summary):
     assert channel["rejected"] == {}
 
 
-def test_walk_and_kick_are_reported_as_unavailable_not_dropped(summary):
-    # The coordinator walks to its formation spot at kick-off; there is no walk engine on rcssservermj yet.
-    assert summary["teams"]["left"]["unavailable_actions"].get("walk", 0) > 0
+def test_the_robots_walk_and_what_they_cannot_do_yet_is_reported_not_dropped(summary):
+    # The coordinator walks to its formation spot and to the ball: the motion core turns every walk
+    # into joint targets; kick and get-up have no motion yet and are counted, never dropped.
+    unavailable = summary["teams"]["left"]["unavailable_actions"]
+    assert "walk" not in unavailable
+    assert set(unavailable) <= {"kick", "get_up"}
+    assert summary["teams"]["left"]["motion"]["walk_cycles"] > 100

@@ -114,6 +114,8 @@ class AgentIOSettings:
     effectors: str = "auto"
     #: rcssservermj: the say's loudness (0-100 %); louder carries further over the others
     say_volume_percent: float = 100.0
+    #: rcssservermj: walk with the motion core (services/motion); off: stand in the posture
+    walk: bool = True
 
     def __post_init__(self) -> None:
         keys.check_team_name(self.team)
@@ -153,6 +155,9 @@ class AgentIOService(Service):
         self._head_controller = HeadController(NAO)
         #: the last commanded head angles (pan, tilt rad): held until the next command
         self._head_target = (0.0, 0.0)
+        #: rcssservermj's walk (None: standing posture only), made when the session starts
+        self._motion = None
+        self._walk_enabled = settings.walk
 
     async def main(self) -> None:
         s = self.settings
@@ -236,12 +241,34 @@ class AgentIOService(Service):
                 write_frame(writer, "".join(parts).encode("ascii"))
                 await writer.drain()
 
+    def _mujoco_motion(self):
+        """The walk for this session, or None (standing posture) when it is off or cannot load."""
+        if not self._walk_enabled:
+            return None
+        if self._motion is None:
+            try:
+                from services.motion.core import MotionCore
+
+                self._motion = MotionCore(T1)
+            except (ImportError, RuntimeError, ValueError, OSError) as exc:
+                self.count("motion_unavailable")
+                self.errors.warning(
+                    "motion", "no walk: standing in the posture (pip install -e '.[mujoco]')", error=str(exc)
+                )
+                self._walk_enabled = False
+                return None
+            self.gauges.update({f"walk_{k}": float(v) for k, v in self._motion.profile().items() if isinstance(v, (int, float))})
+        self._motion.restart()
+        return self._motion
+
     async def _mujoco_session(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         s = self.settings
+        motion = self._mujoco_motion()
         write_frame(writer, mujoco_effectors.init_message(T1, s.team, s.unum).encode("ascii"))
         await writer.drain()
         self.gauges["connected"] = 1.0
         self.declare_alive()
+        posture = mujoco_effectors.standing_command(T1, *self._head_target)
         while True:
             percept = await self._next_percept(reader, parse_mujoco_perception)
             if percept is False:
@@ -250,14 +277,27 @@ class AgentIOService(Service):
             if action is not None and action.head is not None:
                 self._head_target = action.head
             # The server resets every gain when anyone joins: the whole posture, every cycle,
-            # and in sync mode exactly one message per perception, even an unparsable one.
-            parts = [mujoco_effectors.standing_command(T1, *self._head_target)]
+            # and in sync mode exactly one message per perception, even an unparsable one
+            # (which repeats the last posture).
+            if motion is not None and percept is not None:
+                posture = motion.step(percept, action.walk if action is not None else None, self._head_target)
+                self.gauges["motion_ms"] = 1e3 * motion.last_cpu_s
+            elif motion is None:
+                posture = mujoco_effectors.standing_command(T1, *self._head_target)
+            parts = [posture]
             if action is not None:
-                self._report_unavailable(unavailable_parts(action))
+                unavailable = unavailable_parts(action)
+                if motion is not None:
+                    unavailable = [part for part in unavailable if part != "walk"]
+                    if action.walk is not None and any(abs(v) > 1e-9 for v in action.walk):
+                        self.count("walks")
+                self._report_unavailable(unavailable)
                 if action.beam is not None and percept is not None:
                     if percept.play_mode in BEAM_MODES:
                         try:
                             parts.append(mujoco_effectors.beam(*action.beam, side=percept.agent.side))
+                            if motion is not None:
+                                motion.restart()  # the beam leaves every joint at 0
                             self.count("beams_sent")
                         except mujoco_effectors.EffectorError as exc:
                             self.count("beams_refused")
@@ -340,9 +380,13 @@ class AgentIOService(Service):
     def _publish_truth(self, percept: Percept, truth: dict) -> None:
         """Route the server's ground truth to the game-level truth key; the percept never carries it."""
         self.count("truth_stripped")
+        fallen = False
         if "torso_xyz" in truth and "torso_quat" in truth:  # rcssservermj: global frame, torso
             x, y, _z = truth["torso_xyz"]
             theta = yaw_of_quaternion(truth["torso_quat"])
+            _w, qx, qy, _qz = truth["torso_quat"]
+            # the torso's z axis more than 45 deg from the vertical (its z component 1 - 2 (qx^2 + qy^2))
+            fallen = 1.0 - 2.0 * (qx * qx + qy * qy) < math.cos(math.radians(45.0))
         elif "self_xyz" in truth and "self_yaw_rad" in truth:  # rcssserver3d: the head, team frame
             x, y, _z = truth["self_xyz"]
             # the head's heading: the body's is that minus the neck's pan
@@ -364,6 +408,7 @@ class AgentIOService(Service):
                 theta=math.remainder(float(theta), math.tau),
                 head_pan=percept.joints_rad.get(r.pan_joint, 0.0),
                 head_tilt=percept.joints_rad.get(r.tilt_joint, 0.0) * r.tilt_joint_sign,
+                fallen=fallen,
             ),
         )
         self.truth_pub.put(report)

@@ -58,6 +58,10 @@ __all__ = [
 ]
 
 
+#: a torso tilted more than 45 deg from the vertical (the localizer's fallen_tilt) is lying
+_LYING_COS = math.cos(math.radians(45.0))
+
+
 def pose_tilt(pose: Pose | tuple | list | np.ndarray) -> tuple[float, float] | None:
     """The torso's (roll, pitch) rad the localizer gave with ``pose`` (a Pose's ``tilt``, or the
     fifth item of a tuple), or None: finite, or it is not used."""
@@ -182,6 +186,7 @@ class WorldTracker:
             "own_body_ignored": 0,
             "players_without_parts": 0,
             "own_reports_ignored": 0,
+            "vision_while_fallen": 0,
         }
 
     @property
@@ -224,6 +229,12 @@ class WorldTracker:
         mean, cov = pose_arrays(pose)
         # the localizer's tilt has this frame's ground plane in it; the tracker's own filter is the fallback
         tilt = pose_tilt(pose)
+        roll, pitch = tilt if tilt is not None else attitude
+        if math.cos(roll) * math.cos(pitch) < _LYING_COS:
+            # a lying torso's pose has no heading (the localizer waits for it to stand): what it sees
+            # would be put in the wrong place, and reported to the teammates so
+            self.counters["vision_while_fallen"] += 1
+            return
         cam_pos, cam_rot = camera_from_joints(
             self.robot, percept.joints_rad, attitude=tilt if tilt is not None else attitude
         )
