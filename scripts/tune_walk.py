@@ -37,7 +37,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from services.motion.evaluate import run, speed  # noqa: E402
+from services.motion.evaluate import piecewise, run, speed  # noqa: E402
 from services.motion.offline import OfflineT1  # noqa: E402
 from services.motion.walk import Walk, WalkParams, load_params  # noqa: E402
 
@@ -82,14 +82,7 @@ def _sequence(seed: int, seconds: float):
         t += rng.uniform(1.0, 3.0)
     times.append(seconds - 2.0)
     cmds.append((0.0, 0.0, 0.0))
-
-    def f(t: float):
-        c = (0.0, 0.0, 0.0)
-        for ti, ci in zip(times, cmds):
-            if t >= ti:
-                c = ci
-        return c
-    return f
+    return piecewise(times, cmds)
 
 
 def _const(cmd):

@@ -108,6 +108,11 @@ def random_commands(seed: int, seconds: float, profile: dict):
                      rng.uniform(-profile["vy_max"], profile["vy_max"]),
                      rng.uniform(-profile["omega_max"], profile["omega_max"])))
         t += rng.uniform(1.0, 3.0)
+    return piecewise(times, cmds)
+
+
+def piecewise(times: list[float], cmds: list[tuple[float, float, float]]):
+    """The schedule ``t -> command`` holding ``cmds[i]`` from ``times[i]`` (s, ascending) on; 0 before the first."""
 
     def f(t: float):
         c = (0.0, 0.0, 0.0)

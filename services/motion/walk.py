@@ -50,7 +50,8 @@ from pathlib import Path
 
 import numpy as np
 
-from services.motion.ik import LegIK, rot_y, rot_z
+from services.motion.ik import LegIK
+from shared.geometry import rot_y, rot_z
 from services.motion.preview import PreviewController
 from services.motion.t1_model import T1Model, com_in_torso, load_t1
 
