@@ -60,9 +60,12 @@ from dataclasses import dataclass
 
 from shared.geometry import torso_tilt_from_acc
 
-__all__ = ["AttitudeFilter", "AttitudeParams", "GRAVITY_MPS2", "up_vector"]
+__all__ = ["AttitudeFilter", "AttitudeParams", "GRAVITY_MPS2", "LYING_TILT_RAD", "up_vector"]
 
 GRAVITY_MPS2 = 9.81
+#: a torso tilted more than this from the vertical (rad) is lying: its heading is no heading, and
+#: what it sees is not brought to the ground (the localizer, the tracker and the evaluation agree)
+LYING_TILT_RAD = math.radians(45.0)
 _DEG = math.pi / 180.0
 
 

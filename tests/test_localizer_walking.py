@@ -4,8 +4,8 @@ The robot walks, turns, kicks, falls twice and gets up, with its head pitched
 down about 35 deg; the accelerometer of the real server is 10-20 deg off in
 single samples of the walk and there is no odometry. The exact figures live
 in ``apollo3d replay localization walking.jsonl.gz --score``; these bounds
-fail when the localizer loses the walking robot (it was metres off before the
-torso was levelled by its frames).
+fail when the localizer loses the walking robot (without the frames levelling
+the torso it is metres off).
 """
 
 from __future__ import annotations
@@ -47,13 +47,13 @@ def test_without_levelling_the_frames_the_pitched_head_loses_the_robot():
 def test_the_tracker_sees_the_ball_from_the_walking_robot_with_the_localizers_tilt():
     """The tracker takes the levelled tilt from the pose: the ball within centimetres while walking
     (with its own accelerometer-and-gyro tilt alone: median 3.2 cm, RMSE 5.2 cm)."""
-    import gzip
     import json
     import math
 
+    from services.localizer.replay import open_recording
     from services.tracker.replay import replay_tracking
 
-    with gzip.open(WALKING, "rt", encoding="utf-8") as lines:
+    with open_recording(str(WALKING)) as lines:
         records = [json.loads(line) for line in lines]
     errors = []
     for result in replay_tracking(str(WALKING), "simspark"):

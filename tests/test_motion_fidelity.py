@@ -32,7 +32,7 @@ pytest.importorskip("mujoco")
 pytest.importorskip("rcsssmj", reason="rcssservermj is not installed (pip install -e '.[mujoco]')")
 pytest.importorskip("scipy")
 
-from services.motion.evaluate import yaw_of  # noqa: E402
+from shared.geometry import yaw_of_quaternion  # noqa: E402
 from services.motion.live import walk_live  # noqa: E402
 from services.motion.offline import OfflineT1  # noqa: E402
 from services.motion.walk import Walk, load_params  # noqa: E402
@@ -75,7 +75,7 @@ def test_offline_replay_follows_the_live_server(live_and_offline):
     assert np.linalg.norm(lp[-1, :2] - lp[0, :2]) > 0.8
     assert lp[:, 2].min() > 0.45
     err = np.linalg.norm(lp[:, :2] - op[:, :2], axis=1)
-    dyaw = np.array([math.degrees(math.remainder(yaw_of(a) - yaw_of(b), 2 * math.pi))
+    dyaw = np.array([math.degrees(math.remainder(yaw_of_quaternion(a) - yaw_of_quaternion(b), 2 * math.pi))
                      for a, b in zip(live["quat"][1:n], off["quat"][: n - 1])])
     print(json.dumps({"fidelity": {"cycles": int(n - 1), "max_path_m": round(float(err.max()), 4),
                                    "final_path_m": round(float(err[-1]), 4),

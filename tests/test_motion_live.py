@@ -15,7 +15,7 @@ pytest.importorskip("mujoco")
 pytest.importorskip("rcsssmj", reason="rcssservermj is not installed (pip install -e '.[mujoco]')")
 pytest.importorskip("scipy")
 
-from services.motion.evaluate import yaw_of  # noqa: E402
+from shared.geometry import yaw_of_quaternion  # noqa: E402
 from services.motion.live import walk_live  # noqa: E402
 from services.motion.walk import Walk, load_params  # noqa: E402
 
@@ -43,6 +43,6 @@ def test_t1_walks_1_5_m_and_turns_90_degrees_on_the_server(tmp_path):
     at_turn = int(TURN[0] / 0.02)
     forward = pos[at_turn, 0] - pos[0, 0]
     assert forward >= 1.5, f"walked {forward:.2f} m"
-    yaw = np.unwrap([yaw_of(q) for q in quat])
+    yaw = np.unwrap([yaw_of_quaternion(q) for q in quat])
     turned = math.degrees(yaw[-1] - yaw[at_turn])
     assert turned >= 90.0, f"turned {turned:.0f} deg"

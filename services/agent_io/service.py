@@ -61,6 +61,7 @@ import time
 from dataclasses import dataclass
 
 from shared import keys
+from shared.attitude import LYING_TILT_RAD
 from shared.framing import FrameError, read_frame, write_frame
 from shared.geometry import yaw_of_quaternion
 from shared.platform import parse_server_url
@@ -369,7 +370,7 @@ class AgentIOService(Service):
             self.count("parse_errors")
             self.errors.warning("parse", "unparsable perception", error=str(exc), bytes=len(data))
             return None
-        dropped = getattr(parsed, "dropped", None)
+        dropped = parsed.dropped
         if dropped:
             self.count("nonfinite_dropped", len(dropped))
             self.errors.warning(
@@ -385,8 +386,8 @@ class AgentIOService(Service):
             x, y, _z = truth["torso_xyz"]
             theta = yaw_of_quaternion(truth["torso_quat"])
             _w, qx, qy, _qz = truth["torso_quat"]
-            # the torso's z axis more than 45 deg from the vertical (its z component 1 - 2 (qx^2 + qy^2))
-            fallen = 1.0 - 2.0 * (qx * qx + qy * qy) < math.cos(math.radians(45.0))
+            # the torso's z axis tilted past LYING_TILT_RAD (its vertical component is 1 - 2 (qx^2 + qy^2))
+            fallen = 1.0 - 2.0 * (qx * qx + qy * qy) < math.cos(LYING_TILT_RAD)
         elif "self_xyz" in truth and "self_yaw_rad" in truth:  # rcssserver3d: the head, team frame
             x, y, _z = truth["self_xyz"]
             # the head's heading: the body's is that minus the neck's pan

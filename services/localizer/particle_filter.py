@@ -67,7 +67,7 @@ from typing import Optional
 import numpy as np
 
 from shared.field import SIMSPARK_FIELD, FieldModel
-from shared.attitude import AttitudeFilter
+from shared.attitude import LYING_TILT_RAD, AttitudeFilter
 from shared.platform import Platform
 from shared.geometry import camera_from_joints, camera_in_body, torso_rotation, torso_tilt_from_acc
 from shared.robots import NAO, RobotModel
@@ -178,7 +178,7 @@ class LocalizerParams:
     dz_walk_still: float = 0.001
     dz_walk_moving: float = 0.02
     #: torso tilt from vertical beyond which the robot counts as fallen (no vision update)
-    fallen_tilt: float = math.radians(45.0)
+    fallen_tilt: float = LYING_TILT_RAD
     #: torso tilt beyond which a frame that the estimate does not explain starts no recovery
     reset_max_tilt: float = math.radians(20.0)
     #: another robot seen this near (m) in the last ``contact_memory_s`` (s) may push the body
@@ -510,9 +510,8 @@ class Localizer:
             rate_xy = p.motion.still_xy if still else p.motion.moving_xy
             rate_th = p.motion.still_theta if still else p.motion.moving_theta
             turn = 0.0
-            upright = self._attitude.up[2] > math.cos(p.fallen_tilt)
             # a lying body's heading is no heading: a fall widens the estimate instead (_watch_events)
-            if p.gyro_heading and upright and percept.gyro_dps != (0.0, 0.0, 0.0):
+            if p.gyro_heading and not self._lying() and percept.gyro_dps != (0.0, 0.0, 0.0):
                 # the gyroscope measures the turn: what is left is its error, not the walk's
                 turn = self._attitude.turn_rate(percept.gyro_dps) * dt
                 rate_th = p.motion.still_theta if still else p.motion.gyro_theta
@@ -554,6 +553,10 @@ class Localizer:
         self._diffusion_var = (0.0, 0.0)
         self._pending_turn = 0.0
 
+    def _lying(self) -> bool:
+        """Whether the filtered torso tilts more than ``fallen_tilt`` from the vertical."""
+        return self._attitude.up[2] < math.cos(self.params.fallen_tilt)
+
     def _watch_events(self, percept: Percept) -> None:
         """Play-mode changes may come with a repositioning (suspect a kidnap); a fall widens the estimate."""
         if self._play_mode is not None and percept.play_mode != self._play_mode:
@@ -561,7 +564,7 @@ class Localizer:
         self._play_mode = percept.play_mode
         # the filtered attitude, not one accelerometer sample: a step's impact can point a
         # single sample of rcssserver3d's accelerometer anywhere
-        fallen = math.acos(max(-1.0, min(1.0, self._attitude.up[2]))) > self.params.fallen_tilt
+        fallen = self._lying()
         if fallen and not self._fallen:
             # A fall (a push, a collision) moves the body by an amount the odometry does not see.
             # It is not a kidnap: widen the estimate and let the next frames pull it back. (Treating

@@ -33,6 +33,7 @@ import zlib
 from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator, Optional, Sequence
 
+from shared.attitude import LYING_TILT_RAD
 from shared.field import FieldModel
 from shared.platform import platform_of_server
 from shared.schemas import AgentId, Percept, SchemaError
@@ -41,6 +42,7 @@ from services.localizer.particle_filter import Localizer, LocalizerParams
 __all__ = [
     "ReplayError",
     "ReplayRecord",
+    "open_recording",
     "read_records",
     "agent_seed",
     "server_setup",
@@ -127,6 +129,13 @@ class ReplayRecord:
     beam: Optional[tuple[float, float, float]] = None
 
 
+def open_recording(path: str):
+    """A recording's lines as text, through gzip when the path ends in ``.gz``."""
+    if str(path).endswith(".gz"):
+        return gzip.open(path, "rt", encoding="utf-8")
+    return open(path, encoding="utf-8")
+
+
 def read_records(path: str) -> Iterator[ReplayRecord]:
     """The records of the JSONL file ``path``, in order, reading only ``agent``, ``raw`` and ``beam``.
 
@@ -136,8 +145,7 @@ def read_records(path: str) -> Iterator[ReplayRecord]:
     malformed. Every replay (localization, tracking) reads its input here;
     a path ending in ``.gz`` is read through gzip.
     """
-    opener = gzip.open if str(path).endswith(".gz") else open
-    with opener(path, "rt", encoding="utf-8") as lines:
+    with open_recording(path) as lines:
         for i, line in enumerate(lines):
             if not line.strip():
                 continue
@@ -202,6 +210,7 @@ def replay_localization(
 
 #: a torso tilted more than this (deg) is not upright: its frames are not scored
 UPRIGHT_TILT_DEG = 20.0
+_LYING_TILT_DEG = math.degrees(LYING_TILT_RAD)
 #: what is scored starts at this vision frame (the filter's start-up is not)
 SCORE_FROM_FRAME = 10
 #: an estimate this far off (m) with a confidence of at least 0.5 vouches for a wrong pose
@@ -245,8 +254,7 @@ def score_localization(path: str, results: Iterable[dict]) -> dict:
     heading: list[float] = []
     confident_off = 0
     getups: list[dict] = []
-    opener = gzip.open if str(path).endswith(".gz") else open
-    with opener(path, "rt", encoding="utf-8") as lines:
+    with open_recording(path) as lines:
         for i, line in enumerate(lines):
             if not line.strip() or i not in by_index:
                 continue
@@ -261,7 +269,7 @@ def score_localization(path: str, results: Iterable[dict]) -> dict:
             est = by_index[i]
             err = math.hypot(est["x"] - x, est["y"] - y)
             time_s = float(record.get("sim_time", 0.0))
-            if tilt_deg > 45.0:
+            if tilt_deg > _LYING_TILT_DEG:
                 down[key] = True
                 pending.pop(key, None)
             elif down.get(key) and tilt_deg <= UPRIGHT_TILT_DEG:

@@ -24,7 +24,20 @@ import numpy as np
 from shared.robots import T1, RobotModel
 from shared.schemas import Percept
 
-__all__ = ["MotionCore"]
+__all__ = ["MotionCore", "encode"]
+
+
+def encode(names, cmd: np.ndarray, parsed: bool = False) -> tuple[str, np.ndarray | None]:
+    """Joint commands ``cmd`` (n, 5: q deg, dq deg/s, kp, kd, tau) as the server's text for the
+    actuators ``names``; with ``parsed`` also the numbers as the server reads them back (n, 5)."""
+    parts = []
+    sent = np.zeros_like(cmd) if parsed else None
+    for i, name in enumerate(names):
+        fields = ("%.4f" % cmd[i, 0], "%.4f" % cmd[i, 1], "%.3f" % cmd[i, 2], "%.3f" % cmd[i, 3], "%.3f" % cmd[i, 4])
+        if sent is not None:
+            sent[i] = [float(f) for f in fields]
+        parts.append(f"({name} {' '.join(fields)})")
+    return "".join(parts), sent
 
 
 class MotionCore:
@@ -78,9 +91,6 @@ class MotionCore:
         cmd[self._i_pan, 0] = math.degrees(pan)
         cmd[self._i_tilt, 0] = math.degrees(tilt / r.tilt_joint_sign)
         cmd[self._i_pan, 1] = cmd[self._i_tilt, 1] = 0.0
-        text = "".join(
-            f"({name} {row[0]:.4f} {row[1]:.4f} {row[2]:.3f} {row[3]:.3f} {row[4]:.3f})"
-            for name, row in zip(self._names, cmd)
-        )
+        text, _ = encode(self._names, cmd)
         self.last_cpu_s = time.thread_time() - t0
         return text

@@ -19,14 +19,10 @@ from collections.abc import Callable
 import numpy as np
 
 from services.motion.offline import OfflineT1, torso_up
+from shared.geometry import yaw_of_quaternion
 from services.motion.walk import Walk, WalkParams
 
 FALL_HEIGHT = 0.35
-
-
-def yaw_of(quat: np.ndarray) -> float:
-    w, x, y, z = quat
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def run(walk: Walk, sim: OfflineT1, schedule: Callable[[float], tuple[float, float, float]],
@@ -44,7 +40,7 @@ def run(walk: Walk, sim: OfflineT1, schedule: Callable[[float], tuple[float, flo
     pos = np.zeros((n + 1, 3))
     yaw = np.zeros(n + 1)
     p, qt = sim.torso_pose()
-    pos[0], yaw[0] = p, yaw_of(qt)
+    pos[0], yaw[0] = p, yaw_of_quaternion(qt)
     fell = None
     spent = 0.0
     gyro = np.zeros(3)
@@ -62,7 +58,7 @@ def run(walk: Walk, sim: OfflineT1, schedule: Callable[[float], tuple[float, flo
         obs = sim.cycle(cmd)
         p, qt = sim.torso_pose()
         pos[k + 1] = p
-        y = yaw_of(qt)
+        y = yaw_of_quaternion(qt)
         yaw[k + 1] = yaw[k] + math.remainder(y - yaw[k], 2.0 * math.pi)
         if torso_up(qt) < 0.5 or p[2] < FALL_HEIGHT:
             fell = k + 1

@@ -24,7 +24,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import re
 import signal
 import socket
 import subprocess
@@ -35,33 +34,24 @@ from pathlib import Path
 
 import numpy as np
 
+from services.agent_io.mujoco_percept import parse_mujoco_perception
+from services.motion.core import encode
 from services.motion.walk import Walk, load_params
 from shared.framing import read_frame, write_frame
+from shared.schemas import AgentId
 
 MAX_FRAME = 1 << 24
-_NUM = r"(-?[0-9.eE+-]+)"
-GYR = re.compile(rf"\(GYR \(n torso_gyro\) ?\(rt {_NUM} {_NUM} {_NUM}\)\)")
-ACC = re.compile(rf"\(ACC \(n torso_acc\) ?\(a {_NUM} {_NUM} {_NUM}\)\)")
-POS = re.compile(rf"\(pos \(n torso_pos\) ?\(p {_NUM} {_NUM} {_NUM}\)\)")
-QUAT = re.compile(rf"\(quat \(n torso_quat\) ?\(q {_NUM} {_NUM} {_NUM} {_NUM}\)\)")
+_AGENT = AgentId("Motion", 1, "left")
 
 
-def vec(pattern: re.Pattern, text: str) -> np.ndarray:
-    m = pattern.search(text)
-    if m is None:
-        raise ValueError(f"perception without {pattern.pattern[3:7]}")
-    return np.array([float(v) for v in m.groups()])
-
-
-def encode(names, cmd: np.ndarray) -> tuple[str, np.ndarray]:
-    """Joint commands as the server's text, and the numbers as it parses them."""
-    parts = []
-    sent = np.zeros_like(cmd)
-    for i, name in enumerate(names):
-        fields = ("%.4f" % cmd[i, 0], "%.4f" % cmd[i, 1], "%.3f" % cmd[i, 2], "%.3f" % cmd[i, 3], "%.3f" % cmd[i, 4])
-        sent[i] = [float(f) for f in fields]
-        parts.append(f"({name} {' '.join(fields)})")
-    return "".join(parts), sent
+def _read(data: bytes):
+    """The perception's gyro (deg/s), accelerometer (m/s^2) and the server's torso truth (position, quaternion)."""
+    parsed = parse_mujoco_perception(data, _AGENT)
+    truth = parsed.truth or {}
+    if "torso_xyz" not in truth or "torso_quat" not in truth:
+        raise ValueError("perception without the torso's truth (pos, quat)")
+    p = parsed.percept
+    return np.array(p.gyro_dps), np.array(p.acc_mps2), np.array(truth["torso_xyz"]), np.array(truth["torso_quat"])
 
 
 def _free_port() -> int:
@@ -102,16 +92,16 @@ async def _session(aport: int, mport: int, walk: Walk, schedule, cycles: int, be
             data = await asyncio.wait_for(read_frame(reader, MAX_FRAME), 30.0)
             if data is None:
                 raise RuntimeError("the server closed the agent's connection")
-            text = data.decode("ascii")
+            gyro, acc, xyz, q = _read(data)
             if beamed:
-                pos.append(vec(POS, text))
-                quat.append(vec(QUAT, text))
+                pos.append(xyz)
+                quat.append(q)
             walk.command(*schedule(k * 0.02))
             if beamed:
-                cmd = walk.step(np.radians(vec(GYR, text)), vec(ACC, text))
+                cmd = walk.step(np.radians(gyro), acc)
             else:
                 cmd = walk.step(None)
-            message, numbers = encode(walk.t1.actuators, cmd)
+            message, numbers = encode(walk.t1.actuators, cmd, parsed=True)
             if not beamed:
                 message += "(beam %.3f %.3f %.3f)" % (beam[0], beam[1], math.degrees(beam[2]))
                 beamed = True
@@ -158,7 +148,8 @@ def main(argv=None) -> int:
     import argparse
     import json
 
-    from services.motion.evaluate import speed, yaw_of
+    from services.motion.evaluate import speed
+    from shared.geometry import yaw_of_quaternion
 
     ap = argparse.ArgumentParser(description="the walk on the live rcssservermj (sync mode), measured from the server's truth")
     ap.add_argument("--vx", type=float, default=0.0)
@@ -170,7 +161,7 @@ def main(argv=None) -> int:
     cmd = (a.vx, a.vy, a.omega)
     live = walk_live(lambda t: cmd if t >= 0.5 else (0.0, 0.0, 0.0), a.seconds, Walk(load_params(a.params)))
     pos, quat = live["pos"][1:], live["quat"][1:]
-    yaw = np.unwrap([yaw_of(q) for q in quat])
+    yaw = np.unwrap([yaw_of_quaternion(q) for q in quat])
     up = 1.0 - 2.0 * (quat[:, 1] ** 2 + quat[:, 2] ** 2)
     fallen = np.nonzero((up < 0.5) | (pos[:, 2] < 0.35))[0]
     r = {"pos": pos, "yaw": yaw}

@@ -665,10 +665,11 @@ class World:
         # the tilt at the end of the last step, so that a fall between steps (knock_down) is in this
         # step's rate, as a real gyroscope sees every fall
         tilts = [a._last_tilt for a in agents]
-        if agents:
+        if agents and self.params.walk_acc_noise_mps2 > 0.0:
             acc_noise = (self._imu_rng.standard_normal((len(agents), 3)) * self.params.walk_acc_noise_mps2).tolist()
             for agent, eps in zip(agents, acc_noise):
                 agent._acc_noise = tuple(eps) if agent.vx or agent.vy or agent.omega else (0.0, 0.0, 0.0)
+        if agents:
             noise = self.rng.standard_normal((len(agents), 6)).tolist()
             for agent, eps in zip(agents, noise):
                 self._step_agent(agent, dt, eps, events)

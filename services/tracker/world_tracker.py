@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from shared.field import FieldModel
-from shared.attitude import AttitudeFilter
+from shared.attitude import LYING_TILT_RAD, AttitudeFilter
 from shared.geometry import body_to_field, camera_from_joints, camera_to_body
 from shared.vision_model import VisionNoiseModel
 from shared.robots import NAO, RobotModel
@@ -58,8 +58,7 @@ __all__ = [
 ]
 
 
-#: a torso tilted more than 45 deg from the vertical (the localizer's fallen_tilt) is lying
-_LYING_COS = math.cos(math.radians(45.0))
+_LYING_COS = math.cos(LYING_TILT_RAD)
 
 
 def pose_tilt(pose: Pose | tuple | list | np.ndarray) -> tuple[float, float] | None:
@@ -235,9 +234,7 @@ class WorldTracker:
             # would be put in the wrong place, and reported to the teammates so
             self.counters["vision_while_fallen"] += 1
             return
-        cam_pos, cam_rot = camera_from_joints(
-            self.robot, percept.joints_rad, attitude=tilt if tilt is not None else attitude
-        )
+        cam_pos, cam_rot = camera_from_joints(self.robot, percept.joints_rad, attitude=(roll, pitch))
 
         # One projection for the ball and every body part of every robot seen.
         polars: list[tuple[float, float, float]] = []
