@@ -29,6 +29,7 @@ BENCHES = {
     "hero_replay": "bench.hero_replay",
     "shootout": "bench.shootout",
     "scenarios": "bench.scenarios",
+    "agent": "bench.agent",
 }
 
 
