@@ -283,13 +283,18 @@ class AgentIOService(Service):
             if motion is not None and percept is not None:
                 posture = motion.step(percept, action.walk if action is not None else None, self._head_target)
                 self.gauges["motion_ms"] = 1e3 * motion.last_cpu_s
+                self.gauges["motion_falls"] = float(motion.falls)
+                self.gauges["motion_getups"] = float(motion.getups)
+                self.gauges["motion_getups_done"] = float(motion.getups_done)
+                self.gauges["motion_fallen"] = 0.0 if motion.state == "walk" else 1.0
             elif motion is None:
                 posture = mujoco_effectors.standing_command(T1, *self._head_target)
             parts = [posture]
             if action is not None:
                 unavailable = unavailable_parts(action)
                 if motion is not None:
-                    unavailable = [part for part in unavailable if part != "walk"]
+                    # the motion core gets a fallen robot up by itself: get_up is always served
+                    unavailable = [part for part in unavailable if part not in ("walk", "get_up")]
                     if action.walk is not None and any(abs(v) > 1e-9 for v in action.walk):
                         self.count("walks")
                 self._report_unavailable(unavailable)
@@ -298,7 +303,7 @@ class AgentIOService(Service):
                         try:
                             parts.append(mujoco_effectors.beam(*action.beam, side=percept.agent.side))
                             if motion is not None:
-                                motion.restart()  # the beam leaves every joint at 0
+                                motion.restart(beamed=True)
                             self.count("beams_sent")
                         except mujoco_effectors.EffectorError as exc:
                             self.count("beams_refused")

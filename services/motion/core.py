@@ -11,7 +11,16 @@ The walk clamps the command to its measured profile (:meth:`Walk.profile`);
 the head's two rows are the action's target instead of the walk's. A beam
 leaves every joint at 0 on the server: :meth:`MotionCore.restart` makes the
 next cycle blend from the joints it then measures into the walk's stance.
-Kick and get-up are not here yet: agent_io counts them as unavailable.
+
+Falls: an attitude filter (:class:`shared.attitude.AttitudeFilter`, the
+localizer's) follows the torso's up direction from the gyro and the
+accelerometer. Once the torso lies on its front or its back
+(:func:`services.motion.getup.lying_side`) and has turned slower than
+``STILL_DPS`` for the get-up's ``settle_s``, the core plays the get-up from
+that side (:class:`services.motion.getup.GetUp`) whatever the action asks,
+then hands back to the walk from the joints it measures. A robot lying on
+its side waits until it rolls onto the front or the back. The action's
+``get_up`` is therefore implied: a fallen robot always gets up.
 """
 
 from __future__ import annotations
@@ -21,10 +30,15 @@ import time
 
 import numpy as np
 
+from shared.attitude import AttitudeFilter, LYING_TILT_RAD
 from shared.robots import T1, RobotModel
 from shared.schemas import Percept
 
-__all__ = ["MotionCore", "encode"]
+__all__ = ["MotionCore", "encode", "STILL_DPS"]
+
+#: a lying torso that turns slower than this (deg/s, gyro norm) has come to rest
+STILL_DPS = 40.0
+_UPRIGHT_COS = math.cos(LYING_TILT_RAD)
 
 
 def encode(names, cmd: np.ndarray, parsed: bool = False) -> tuple[str, np.ndarray | None]:
@@ -58,16 +72,44 @@ class MotionCore:
         self._i_pan = names.index(robot.pan_actuator)
         self._i_tilt = names.index(robot.tilt_actuator)
         self._restart = True
+        self._beamed = False
         #: thread CPU (s) of the last step, for the motion_ms gauge
         self.last_cpu_s = 0.0
+        from services.motion.getup import GetUp, load_getup
+
+        self.getup = GetUp(names, self.walk.stance_deg(), load_getup(), limits_deg=self.walk.t1.limits_deg())
+        self.attitude = AttitudeFilter()
+        #: falls seen (upright -> lying), get-ups started, get-ups that ended upright
+        self.falls = 0
+        self.getups = 0
+        self.getups_done = 0
+        self._upright = True
+        self._still_s = 0.0
+        self._q = np.zeros(len(names))
+
+    @property
+    def state(self) -> str:
+        """``walk``, ``getup`` (playing a get-up) or ``fallen`` (lying, waiting to come to rest)."""
+        if self.getup.active:
+            return "getup"
+        return "walk" if self._upright else "fallen"
 
     def profile(self) -> dict:
         """The walk's command and acceleration limits (see :meth:`Walk.profile`)."""
         return self.walk.profile()
 
-    def restart(self) -> None:
-        """The joints were reset (a beam, a new connection): blend from what is measured next."""
+    def restart(self, beamed: bool = False) -> None:
+        """A new connection (blend from the joints measured next), or a beam sent with this cycle's
+        commands (``beamed``): the server sets every joint to 0 and stands the robot up in the physics step
+        the next commands act in, while the next perception still shows the robot before the beam, so the
+        walk starts from 0 at once and a get-up in progress ends."""
         self._restart = True
+        self._beamed = beamed
+        if beamed:
+            self.getup.side = None
+            self.attitude.reset()
+            self._upright = True
+            self._still_s = 0.0
 
     def step(
         self,
@@ -78,13 +120,23 @@ class MotionCore:
         """This cycle's joint commands (every actuator) for the ``walk`` command and the ``head`` target."""
         t0 = time.thread_time()
         w = self.walk
+        joints = percept.joints_rad
+        q = self._q
+        for i, j in enumerate(self._joints):
+            q[i] = math.degrees(joints.get(j, 0.0))
+        gyro = percept.gyro_dps
+        self.attitude.update(percept.server_time_s, gyro, percept.acc_mps2)
+        cmd = self._getup_step(q, gyro)
+        if cmd is not None:
+            text, _ = encode(self._names, cmd)
+            self.last_cpu_s = time.thread_time() - t0
+            return text
         if self._restart:
-            measured = np.array([math.degrees(percept.joints_rad.get(j, 0.0)) for j in self._joints])
-            w.reset(measured)
-            self._restart = False
-        vx, vy, omega = walk if walk is not None else (0.0, 0.0, 0.0)
+            w.reset(np.zeros_like(q) if self._beamed else q)
+            self._restart = self._beamed = False
+        vx, vy, omega = walk if walk is not None and self._upright else (0.0, 0.0, 0.0)
         w.command(vx, vy, omega)
-        cmd = w.step(np.radians(np.asarray(percept.gyro_dps, dtype=float)), np.asarray(percept.acc_mps2, dtype=float))
+        cmd = w.step(np.radians(np.asarray(gyro, dtype=float)), np.asarray(percept.acc_mps2, dtype=float))
         r = self.robot
         pan = min(max(head[0], r.pan_limits[0]), r.pan_limits[1])
         tilt = min(max(head[1], r.tilt_limits[0]), r.tilt_limits[1])
@@ -94,3 +146,36 @@ class MotionCore:
         text, _ = encode(self._names, cmd)
         self.last_cpu_s = time.thread_time() - t0
         return text
+
+    def _getup_step(self, q_deg: np.ndarray, gyro_dps) -> np.ndarray | None:
+        """The get-up's command this cycle, or None when the walk drives the joints."""
+        from services.motion.getup import lying_side
+
+        gu = self.getup
+        if gu.active:
+            cmd = gu.step()
+            if not gu.active:
+                # the last keyframe is the walk's stance: the walk goes on from what is measured next
+                self._restart = True
+                self._still_s = 0.0
+                if self.attitude.up[2] > _UPRIGHT_COS:
+                    self.getups_done += 1
+                    self._upright = True
+            return cmd
+        up = self.attitude.up
+        if up[2] > _UPRIGHT_COS:
+            if not self._upright:
+                self._upright = True
+            self._still_s = 0.0
+            return None
+        if self._upright:
+            self._upright = False
+            self.falls += 1
+        side = lying_side(up)
+        rate = math.sqrt(gyro_dps[0] ** 2 + gyro_dps[1] ** 2 + gyro_dps[2] ** 2)
+        self._still_s = self._still_s + 0.02 if side is not None and rate < STILL_DPS else 0.0
+        if side is None or self._still_s < gu.p.settle_s:
+            return None
+        self.getups += 1
+        gu.start(side, q_deg)
+        return gu.step()

@@ -69,18 +69,7 @@ async def _monitor(reader: asyncio.StreamReader, first: asyncio.Event) -> None:
 
 
 async def _session(aport: int, mport: int, walk: Walk, schedule, cycles: int, beam) -> dict:
-    deadline = time.monotonic() + 30.0
-    while True:
-        try:
-            mreader, mwriter = await asyncio.open_connection("127.0.0.1", mport)
-            break
-        except OSError:
-            if time.monotonic() > deadline:
-                raise TimeoutError("rcssservermj's monitor port never opened") from None
-            await asyncio.sleep(0.05)
-    first = asyncio.Event()
-    mtask = asyncio.create_task(_monitor(mreader, first))
-    await asyncio.wait_for(first.wait(), 30.0)
+    mwriter, mtask = await open_monitor(mport)
     reader, writer = await asyncio.open_connection("127.0.0.1", aport)
     sent, pos, quat = [], [], []
     beamed = False
@@ -119,12 +108,11 @@ async def _session(aport: int, mport: int, walk: Walk, schedule, cycles: int, be
     return {"sent": sent, "pos": np.array(pos), "quat": np.array(quat)}
 
 
-def walk_live(schedule, seconds: float, walk: Walk | None = None, beam=(-5.0, 1.0, 0.0),
-              workdir: Path | None = None) -> dict:
-    """Walk ``schedule(t) -> (vx, vy, ω)`` for ``seconds`` on a fresh live server."""
-    walk = walk or Walk(load_params())
-    walk.reset(np.zeros(len(walk.t1.actuators)))  # the server's beam leaves every joint at 0
-    cycles = int(round(seconds / 0.02))
+@contextlib.contextmanager
+def sync_server(workdir: Path | None = None):
+    """A fresh ``rcsssmj --no-render --no-realtime`` (sync mode) on free ports; yields (agent port, monitor
+    port) and stops the server (SIGINT, then SIGKILL after 10 s) on the way out. Its output goes to
+    ``server.out`` in ``workdir`` (default a scratch directory)."""
     with tempfile.TemporaryDirectory(prefix="rcssservermj-") as tmp:
         wd = Path(workdir or tmp)
         aport, mport = _free_port(), _free_port()
@@ -133,7 +121,7 @@ def walk_live(schedule, seconds: float, walk: Walk | None = None, beam=(-5.0, 1.
                 [sys.executable, "-m", "rcsssmj", "--no-render", "--no-realtime", "--aport", str(aport), "--mport", str(mport)],
                 cwd=wd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
             try:
-                return asyncio.run(_session(aport, mport, walk, schedule, cycles, beam))
+                yield aport, mport
             finally:
                 if proc.poll() is None:
                     proc.send_signal(signal.SIGINT)
@@ -142,6 +130,34 @@ def walk_live(schedule, seconds: float, walk: Walk | None = None, beam=(-5.0, 1.
                     except subprocess.TimeoutExpired:
                         proc.kill()
                         proc.wait()
+
+
+async def open_monitor(mport: int, timeout_s: float = 30.0):
+    """Connect a monitor and read it continuously (a monitor that stops reading stalls the server);
+    returns (writer, reader task) once the first frame came (agents may join from then on)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            mreader, mwriter = await asyncio.open_connection("127.0.0.1", mport)
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise TimeoutError("rcssservermj's monitor port never opened") from None
+            await asyncio.sleep(0.05)
+    first = asyncio.Event()
+    mtask = asyncio.create_task(_monitor(mreader, first))
+    await asyncio.wait_for(first.wait(), timeout_s)
+    return mwriter, mtask
+
+
+def walk_live(schedule, seconds: float, walk: Walk | None = None, beam=(-5.0, 1.0, 0.0),
+              workdir: Path | None = None) -> dict:
+    """Walk ``schedule(t) -> (vx, vy, ω)`` for ``seconds`` on a fresh live server."""
+    walk = walk or Walk(load_params())
+    walk.reset(np.zeros(len(walk.t1.actuators)))  # the server's beam leaves every joint at 0
+    cycles = int(round(seconds / 0.02))
+    with sync_server(workdir) as (aport, mport):
+        return asyncio.run(_session(aport, mport, walk, schedule, cycles, beam))
 
 
 def main(argv=None) -> int:

@@ -91,6 +91,10 @@ class T1Model:
             return self.right
         raise ValueError(f"leg side must be 'left' or 'right', not {side!r}")
 
+    def limits_deg(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) joint ranges in degrees, actuator order."""
+        return np.degrees(self.lower), np.degrees(self.upper)
+
     def index(self, actuator: str) -> int:
         """Position of a server actuator name in :attr:`actuators`."""
         try:

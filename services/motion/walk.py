@@ -254,6 +254,14 @@ class Walk:
             self.q_blend[:] = np.nan
         self.q_prev[:] = np.nan
 
+    def stance_deg(self) -> np.ndarray:
+        """The joint targets of standing still (deg, actuator order): the first cycle after a reset
+        without a blend. Leaves the walk reset."""
+        self.reset()
+        q = self.step().copy()[:, 0]
+        self.reset()
+        return q
+
     # -- footsteps -----------------------------------------------------------
 
     def _zmp_point(self, foot, side: int):

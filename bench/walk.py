@@ -1,0 +1,382 @@
+"""The T1's motion layer measured on the live rcssservermj: ``apollo3d bench walk --server rcssservermj --seed N --json``.
+
+One server in sync mode (``--no-realtime``: the figures do not depend on the
+CPU), one monitor, one agent that runs the project's own motion core
+(:class:`services.motion.core.MotionCore`, as agent_io runs it in games) on the
+percepts agent_io's parser makes of the server's messages. Every scenario
+starts with a beam (the play mode stays BeforeKickOff, where beams are
+allowed) and is measured from the server's own torso truth; truth and the
+monitor are used to set scenes and to score them only, never to make a
+motion succeed:
+
+* ``forward``, ``backward``, ``sideways``: the profile's top command for
+  ``--constant-s`` (12 s); ``speed_mps`` sustained over the last 10 s, in the
+  robot's own heading frame, mean over the runs;
+* ``turn``: the top turn rate; ``turn_dps`` over the same window;
+* ``random_commands``: a new command every 1-3 s, uniform within the
+  profile (the walk scales combined commands into its ellipsoid) for
+  ``--random-s`` (20 s); ``tracking_error_mps``: the mean over runs of the
+  RMS difference between the command and the walked velocity (1 s windows,
+  the command lagged by the walk's acceleration limits excluded: windows
+  starting within 1 s of a change are skipped);
+* ``goto``: a pose 3-6 m away at a random heading, walked to with the
+  coordinator's own ``walk_to`` law fed with the truth pose (this measures the
+  motion, not the localizer); it stops within 0.05 m and 5 deg; errors 1 s
+  after the stop, ``time_s`` to the stop (30 s at most);
+* ``getup.{front,back}``: the monitor lays the robot on its front or back
+  (``move3d``), the motion core detects the fall and gets up by itself;
+  success when the torso stands (within 25 deg of vertical, 85 % of its
+  standing height) for 1 s within the rules' 15 s; ``median_s`` from the
+  placement to standing;
+* ``kick``: ``null`` with ``unavailable`` while the motion core has no kick.
+
+A fall is a torso that tilts more than 45 deg from vertical (the localizer's
+``LYING_TILT_RAD``) or sinks below 0.35 m.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import time
+
+import numpy as np
+
+from services.agent_io.mujoco_percept import parse_mujoco_perception
+from shared.attitude import LYING_TILT_RAD
+from shared.framing import read_frame, write_frame
+from shared.field import wrap_angle
+from shared.geometry import yaw_of_quaternion
+from shared.schemas import AgentId, Pose
+
+TEAM = "Motion"
+AGENT = AgentId(TEAM, 1, "left")
+MAX_FRAME = 1 << 24
+DT = 0.02
+#: the rules' time on the ground (s) before the referee acts
+GROUND_LIMIT_S = 15.0
+_FALL_COS = math.cos(LYING_TILT_RAD)
+
+
+def torso_up_z(quat) -> float:
+    w, x, y, z = quat
+    return 1.0 - 2.0 * (x * x + y * y)
+
+
+class Bench:
+    """One agent on the live server: ``cycle`` answers one perception with the motion core's commands."""
+
+    def __init__(self, reader, writer, monitor, motion) -> None:
+        self.reader, self.writer, self.monitor, self.motion = reader, writer, monitor, motion
+        self.cpu_s: list[float] = []
+        self.percept = None
+        self.pos = np.zeros(3)
+        self.quat = np.array([1.0, 0.0, 0.0, 0.0])
+        self.time_s = 0.0
+
+    async def read(self) -> None:
+        data = await asyncio.wait_for(read_frame(self.reader, MAX_FRAME), 60.0)
+        if data is None:
+            raise RuntimeError("rcssservermj closed the agent's connection")
+        parsed = parse_mujoco_perception(data, AGENT)
+        truth = parsed.truth or {}
+        if "torso_xyz" not in truth or "torso_quat" not in truth:
+            raise RuntimeError("rcssservermj sent a perception without the torso's truth")
+        self.percept = parsed.percept
+        self.pos = np.asarray(truth["torso_xyz"], dtype=float)
+        self.quat = np.asarray(truth["torso_quat"], dtype=float)
+        self.time_s = self.percept.server_time_s
+
+    async def cycle(self, walk=(0.0, 0.0, 0.0), extra: str = "") -> None:
+        """Answer the last perception (walk command, extra effectors), then read the next."""
+        text = self.motion.step(self.percept, walk, (0.0, 0.0))
+        self.cpu_s.append(self.motion.last_cpu_s)
+        write_frame(self.writer, (text + extra).encode("ascii"))
+        await self.writer.drain()
+        await self.read()
+
+    async def beam(self, x: float, y: float, theta: float, settle_s: float = 1.5) -> None:
+        text = self.motion.step(self.percept, (0.0, 0.0, 0.0), (0.0, 0.0))
+        write_frame(self.writer, (text + "(beam %.3f %.3f %.3f)" % (x, y, math.degrees(theta))).encode("ascii"))
+        await self.writer.drain()
+        self.motion.restart(beamed=True)
+        await self.read()
+        for _ in range(int(round(settle_s / DT))):
+            await self.cycle()
+
+    async def place(self, x: float, y: float, z: float, quat) -> None:
+        """The monitor's move3d (a scene set-up, never part of a motion)."""
+        cmd = "(agent (unum %d) (team %s) (move3d %.3f %.3f %.3f %.4f %.4f %.4f %.4f))" % (
+            AGENT.unum, TEAM, x, y, z, *quat)
+        write_frame(self.monitor, cmd.encode("ascii"))
+        await self.monitor.drain()
+
+    @property
+    def yaw(self) -> float:
+        return yaw_of_quaternion(self.quat)
+
+    @property
+    def fallen(self) -> bool:
+        return torso_up_z(self.quat) < _FALL_COS or self.pos[2] < 0.35
+
+
+def _beams(rng: np.random.Generator):
+    """A beam in the own half, clear of the goal."""
+    return (float(rng.uniform(-9.0, -3.0)), float(rng.uniform(-4.0, 4.0)), float(rng.uniform(-math.pi, math.pi)))
+
+
+async def _walk_for(b: Bench, schedule, seconds: float):
+    """Walk ``schedule(t)`` for ``seconds``; returns per-cycle truth (t, x, y, yaw, cmd) and whether it fell."""
+    n = int(round(seconds / DT))
+    rows = []
+    fell = False
+    for k in range(n):
+        cmd = schedule(k * DT)
+        await b.cycle(cmd)
+        rows.append((k * DT, b.pos[0], b.pos[1], b.yaw, *cmd))
+        if b.fallen:
+            fell = True
+            break
+    return np.array(rows), fell
+
+
+def _body_velocity(rows: np.ndarray, t0: float, t1: float) -> tuple[float, float, float]:
+    """Mean (vx, vy, ω) over [t0, t1] in the robot's mean heading frame (m/s, m/s, rad/s)."""
+    sel = (rows[:, 0] >= t0 - 1e-9) & (rows[:, 0] <= t1 + 1e-9)
+    r = rows[sel]
+    if len(r) < 2:
+        return (float("nan"),) * 3
+    yaw = np.unwrap(r[:, 3])
+    dt = r[-1, 0] - r[0, 0]
+    dx, dy = r[-1, 1] - r[0, 1], r[-1, 2] - r[0, 2]
+    h = float(np.mean(yaw))
+    c, s = math.cos(h), math.sin(h)
+    return (c * dx + s * dy) / dt, (-s * dx + c * dy) / dt, (yaw[-1] - yaw[0]) / dt
+
+
+async def constant(b: Bench, rng, cmd, seconds: float, runs: int) -> dict:
+    out = {"runs": runs, "falls": 0, "command": list(cmd), "velocity": []}
+    for _ in range(runs):
+        await b.beam(*_beams(rng))
+        rows, fell = await _walk_for(b, lambda t: cmd, seconds)
+        out["falls"] += int(fell)
+        if not fell:
+            out["velocity"].append(_body_velocity(rows, seconds - 10.0, seconds - DT))
+        await b.beam(*_beams(rng), settle_s=0.5)
+    v = np.array(out.pop("velocity")) if out["falls"] < runs else np.full((1, 3), np.nan)
+    out["mean_velocity"] = [None if math.isnan(x) else round(float(x), 4) for x in np.mean(v, axis=0)]
+    return out
+
+
+def random_schedule(rng: np.random.Generator, seconds: float, profile: dict):
+    """A new command every 1-3 s, uniform within the profile's box (the walk scales it into its ellipsoid)."""
+    times, cmds, t = [], [], 0.0
+    while t < seconds:
+        times.append(t)
+        cmds.append((float(rng.uniform(profile["vx_min"], profile["vx_max"])),
+                     float(rng.uniform(-profile["vy_max"], profile["vy_max"])),
+                     float(rng.uniform(-profile["omega_max"], profile["omega_max"]))))
+        t += float(rng.uniform(1.0, 3.0))
+    times_a = np.array(times)
+
+    def f(tt: float):
+        return cmds[int(np.searchsorted(times_a, tt, side="right")) - 1]
+
+    f.times = times  # type: ignore[attr-defined]
+    return f
+
+
+def _scaled(cmd, profile: dict) -> tuple[float, float, float]:
+    """The command as the walk executes it: clamped to the box, then scaled into the ellipsoid."""
+    vx = min(max(cmd[0], profile["vx_min"]), profile["vx_max"])
+    vy = min(max(cmd[1], -profile["vy_max"]), profile["vy_max"])
+    w = min(max(cmd[2], -profile["omega_max"]), profile["omega_max"])
+    r2 = (vx / (profile["vx_max"] if vx >= 0 else -profile["vx_min"])) ** 2 + (vy / profile["vy_max"]) ** 2 + (w / profile["omega_max"]) ** 2
+    k = 1.0 / math.sqrt(r2) if r2 > 1.0 else 1.0
+    return vx * k, vy * k, w * k
+
+
+async def random_commands(b: Bench, rng, seconds: float, runs: int, profile: dict) -> dict:
+    falls, errors = 0, []
+    for _ in range(runs):
+        await b.beam(*_beams(rng))
+        sched = random_schedule(rng, seconds, profile)
+        rows, fell = await _walk_for(b, sched, seconds)
+        falls += int(fell)
+        changes = np.array(sched.times)
+        sq = []
+        for t0 in np.arange(0.0, rows[-1, 0] - 1.0, 1.0):
+            if np.any((changes > t0 - 1.0) & (changes <= t0 + 1.0)) and t0 > 0.0:
+                continue
+            v = _body_velocity(rows, t0, t0 + 1.0)
+            c = _scaled(sched(t0 + 0.5), profile)
+            sq.append((v[0] - c[0]) ** 2 + (v[1] - c[1]) ** 2)
+        if sq:
+            errors.append(math.sqrt(float(np.mean(sq))))
+    return {"runs": runs, "falls": falls, "seconds": seconds,
+            "tracking_error_mps": round(float(np.mean(errors)), 4) if errors else None}
+
+
+async def goto(b: Bench, rng, runs: int, profile: dict) -> dict:
+    from services.coordinator.skeleton_behaviour import BehaviourParams, walk_to
+
+    params = BehaviourParams(max_speed=profile["vx_max"], max_turn=profile["omega_max"])
+    falls, pos_err, head_err, times = 0, [], [], []
+    for _ in range(runs):
+        x0, y0, th0 = _beams(rng)
+        await b.beam(x0, y0, th0)
+        d = float(rng.uniform(3.0, 6.0))
+        a = float(rng.uniform(-math.pi, math.pi))
+        tx, ty, tth = b.pos[0] + d * math.cos(a), b.pos[1] + d * math.sin(a), float(rng.uniform(-math.pi, math.pi))
+        fell, reached = False, None
+        for k in range(int(30.0 / DT)):
+            pose = Pose(AGENT, 0, float(b.pos[0]), float(b.pos[1]), b.yaw)
+            if math.hypot(tx - pose.x, ty - pose.y) < 0.05 and abs(wrap_angle(tth - pose.theta)) < math.radians(5.0):
+                reached = k * DT
+                break
+            await b.cycle(walk_to(pose, tx, ty, tth, params))
+            if b.fallen:
+                fell = True
+                break
+        falls += int(fell)
+        if fell:
+            continue
+        for _ in range(int(1.0 / DT)):
+            await b.cycle()
+        pos_err.append(math.hypot(tx - b.pos[0], ty - b.pos[1]))
+        head_err.append(abs(math.degrees(wrap_angle(tth - b.yaw))))
+        times.append(reached if reached is not None else 30.0)
+    med = (lambda v: round(float(np.median(v)), 3) if v else None)
+    return {"runs": runs, "falls": falls, "position_error_m": med(pos_err), "heading_error_deg": med(head_err),
+            "time_s": med(times), "reached": sum(1 for t in times if t < 30.0)}
+
+
+async def getup(b: Bench, rng, side: str, trials: int, stand_z: float) -> dict:
+    ok, secs = 0, []
+    for _ in range(trials):
+        x, y, th = _beams(rng)
+        await b.beam(x, y, th)
+        # lying: the torso turned ±90 deg about its own y axis (face down: +90), then by th about z
+        p = math.pi / 2 if side == "front" else -math.pi / 2
+        cz, sz, cp, sp = math.cos(th / 2), math.sin(th / 2), math.cos(p / 2), math.sin(p / 2)
+        quat = (cz * cp, -sz * sp, cz * sp, sz * cp)
+        await b.place(x, y, 0.25, quat)
+        t_place = b.time_s
+        up_since = None
+        done = None
+        for _ in range(int((GROUND_LIMIT_S + 1.0) / DT)):
+            await b.cycle()
+            standing = torso_up_z(b.quat) > math.cos(math.radians(25.0)) and b.pos[2] > 0.85 * stand_z
+            if standing and b.time_s - t_place > 0.5:
+                up_since = b.time_s if up_since is None else up_since
+                if b.time_s - up_since >= 1.0:
+                    done = up_since - t_place
+                    break
+            else:
+                up_since = None
+            if b.time_s - t_place > GROUND_LIMIT_S:
+                break
+        if done is not None:
+            ok += 1
+            secs.append(done)
+    return {"trials": trials, "success_fraction": round(ok / trials, 3) if trials else None,
+            "median_s": round(float(np.median(secs)), 2) if secs else None}
+
+
+async def _run(args, aport: int, mport: int) -> dict:
+    from services.motion.core import MotionCore
+    from services.motion.live import open_monitor
+
+    monitor, mtask = await open_monitor(mport)
+    reader, writer = await asyncio.open_connection("127.0.0.1", aport)
+    motion = MotionCore()
+    profile = motion.profile()
+    rng = np.random.default_rng(args.seed)
+    try:
+        write_frame(writer, f"(init T1 {TEAM} {AGENT.unum})".encode())
+        await writer.drain()
+        b = Bench(reader, writer, monitor, motion)
+        await b.read()
+        await b.beam(-5.0, 0.0, 0.0, settle_s=2.0)
+        stand_z = float(b.pos[2])
+        out: dict = {"robot": "T1", "server": "rcssservermj (sync)", "seed": args.seed, "profile": profile,
+                     "standing_torso_z_m": round(stand_z, 3), "scenarios": {}}
+        sc = out["scenarios"]
+        t0 = time.monotonic()
+        n = args.runs
+        if n:
+            for name, cmd in (("forward", (profile["vx_max"], 0.0, 0.0)), ("backward", (profile["vx_min"], 0.0, 0.0)),
+                              ("sideways", (0.0, profile["vy_max"], 0.0)), ("turn", (0.0, 0.0, profile["omega_max"]))):
+                r = await constant(b, rng, cmd, args.constant_s, n)
+                v = r["mean_velocity"]
+                if name == "turn":
+                    r["turn_dps"] = None if v[2] is None else round(math.degrees(v[2]), 2)
+                else:
+                    axis = v[1] if name == "sideways" else v[0]
+                    r["speed_mps"] = None if axis is None else round(abs(axis), 4)
+                sc[name] = r
+        if args.random_runs:
+            sc["random_commands"] = await random_commands(b, rng, args.random_s, args.random_runs, profile)
+        if args.goto_runs:
+            sc["goto"] = await goto(b, rng, args.goto_runs, profile)
+        out["kick"] = None
+        out["kick_unavailable"] = "the motion core has no kick yet"
+        if args.getup_trials:
+            out["getup"] = {side: await getup(b, rng, side, args.getup_trials, stand_z) for side in ("front", "back")}
+        cpu = np.array(b.cpu_s) * 1e3
+        out["motion_ms_per_cycle"] = round(float(np.mean(cpu)), 4)
+        out["motion_ms_p99"] = round(float(np.percentile(cpu, 99)), 4)
+        out["cycles"] = len(cpu)
+        out["motion_falls"], out["motion_getups"] = motion.falls, motion.getups
+        out["wall_s"] = round(time.monotonic() - t0, 1)
+        return out
+    finally:
+        writer.close()
+        monitor.close()
+        mtask.cancel()
+        try:
+            await mtask
+        except (asyncio.CancelledError, Exception):
+            pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="apollo3d bench walk", description=__doc__.split("\n\n")[0])
+    p.add_argument("--server", default="rcssservermj", choices=("rcssservermj",),
+                   help="the live server (rcssservermj; the Nao on rcssserver3d has no walk of ours yet)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--runs", type=int, default=2, help="runs of each constant command (forward, backward, sideways, turn)")
+    p.add_argument("--constant-s", type=float, default=12.0)
+    p.add_argument("--random-runs", type=int, default=20)
+    p.add_argument("--random-s", type=float, default=20.0)
+    p.add_argument("--goto-runs", type=int, default=3)
+    p.add_argument("--getup-trials", type=int, default=5, help="trials from the front and from the back each")
+    p.add_argument("--json", action="store_true", help="print the JSON object only")
+    return p
+
+
+def run(argv: list[str] | None = None) -> dict:
+    """Parse ``argv``, run the benchmark on a fresh server, print the JSON object (one line with ``--json``) and return it."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.constant_s < 11.0:
+        parser.error(f"--constant-s must be at least 11 s (speeds are sustained over the last 10 s), got {args.constant_s}")
+    for name in ("runs", "random_runs", "goto_runs", "getup_trials"):
+        if getattr(args, name) < 0:
+            parser.error(f"--{name.replace('_', '-')} must be >= 0")
+    try:
+        import rcsssmj  # noqa: F401
+
+        from services.motion.live import sync_server
+    except ImportError as exc:
+        raise SystemExit(f"bench walk needs rcssservermj and mujoco: pip install -e '.[mujoco]' ({exc})") from None
+    with sync_server() as (aport, mport):
+        out = asyncio.run(_run(args, aport, mport))
+    print(json.dumps(out) if args.json else json.dumps(out, indent=2))
+    return out
+
+
+if __name__ == "__main__":
+    run()

@@ -1,0 +1,149 @@
+#!/usr/bin/env python3
+"""Search the T1's get-up keyframes with CMA-ES (``cma`` on PyPI) in the offline model
+(``services/motion/offline.py``: rcsssmj's world, control law and action delay) and write the best
+as a versioned parameter file.
+
+    .venv/bin/python scripts/tune_getup.py --side front --seed 0 --generations 40 \\
+        --start services/motion/params/t1_getup.json --out services/motion/params/t1_getup.json
+
+Needs ``pip install -e '.[mujoco,tune]'``. One process. Every number of the start file's keyframes
+of ``--side`` is searched except the last keyframe (the walk's stance): joint angles in units of
+30 deg, durations in units of 0.3 s (at least 0.1 s each). The cost of a candidate is the mean over
+``--trials`` seeded lying poses (:func:`services.motion.getup.lay_down`; the same seeds for every
+candidate of a run) of
+
+* a get-up that ends standing (:func:`services.motion.getup.trial`): its duration in seconds;
+* otherwise 10 - 2 × the highest torso-up value reached - 4 × the highest torso height reached
+  relative to standing (so that getting further counts before anything succeeds);
+* from the back, a roll that does not end on the front (the up direction's torso-x component
+  ``up_x`` above -0.8, :func:`services.motion.getup.roll_trial`): 14 - 2 × (1 - ``up_x``).
+
+From the back only the roll's keyframes (``frames.back``) are searched; the front's follow them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import datetime as dt
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from services.motion.getup import GetUp, GetUpParams, roll_trial, standing_height, trial  # noqa: E402
+from services.motion.offline import OfflineT1  # noqa: E402
+from services.motion.walk import Walk  # noqa: E402
+
+ANGLE_UNIT = 30.0
+TIME_UNIT = 0.3
+MIN_S = 0.1
+
+
+def slots(params: GetUpParams, side: str) -> list[tuple[int, str]]:
+    """(keyframe index, key) of every searched number."""
+    frames = params.frames[side]
+    searched = frames if side == "back" else frames[:-1]  # the front's last keyframe is the stance
+    return [(i, k) for i, f in enumerate(searched) for k in sorted(f)]
+
+
+def to_x(params: GetUpParams, side: str) -> np.ndarray:
+    frames = params.frames[side]
+    return np.array([frames[i][k] / (TIME_UNIT if k == "s" else ANGLE_UNIT) for i, k in slots(params, side)])
+
+
+def to_params(base: GetUpParams, side: str, x: np.ndarray) -> GetUpParams:
+    data = copy.deepcopy(base.to_dict())
+    for (i, k), v in zip(slots(base, side), x):
+        data["frames"][side][i][k] = round(max(MIN_S, v * TIME_UNIT), 3) if k == "s" else round(float(v * ANGLE_UNIT), 2)
+    return GetUpParams(data)
+
+
+def cost(params: GetUpParams, side: str, sim, walk, stance, seeds) -> tuple[float, dict]:
+    getup = GetUp(sim.actuators, stance, params, limits_deg=walk.t1.limits_deg())
+    stand_z = standing_height(sim, walk)
+    total, ok, secs = 0.0, 0, []
+    for seed in seeds:
+        if side == "back":
+            # the roll first: progress from the back (up_x +1) to the front (-1) counts before the whole get-up works
+            rolled = roll_trial(sim, getup, seed)["up_x"]
+            if rolled > -0.8:
+                total += 14.0 - 2.0 * (1.0 - rolled)
+                continue
+        r = trial(sim, walk, getup, side, seed)
+        if r["success"]:
+            total += r["seconds"]
+            ok += 1
+            secs.append(r["seconds"])
+        else:
+            total += 10.0 - 2.0 * max(0.0, r["max_up"]) - 4.0 * min(1.0, r["max_z"] / stand_z)
+    return total / len(seeds), {"success": ok, "trials": len(seeds), "median_s": float(np.median(secs)) if secs else None}
+
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--side", choices=("front", "back"), required=True)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--generations", type=int, default=30)
+    ap.add_argument("--popsize", type=int, default=12)
+    ap.add_argument("--sigma", type=float, default=0.3)
+    ap.add_argument("--trials", type=int, default=4, help="lying poses per candidate")
+    ap.add_argument("--start", default=str(ROOT / "services/motion/params/t1_getup.json"))
+    ap.add_argument("--out", default=str(ROOT / "services/motion/params/t1_getup.json"))
+    args = ap.parse_args(argv)
+    try:
+        import cma
+    except ImportError:
+        print("scripts/tune_getup.py needs cma: pip install -e '.[mujoco,tune]'", file=sys.stderr)
+        return 2
+    start = json.loads(Path(args.start).read_text())
+    base = GetUpParams(start.get("params", start))
+    sim, walk = OfflineT1(), Walk()
+    stance = walk.stance_deg()
+    seeds = [1000 * args.seed + i for i in range(args.trials)]
+    x0 = to_x(base, args.side)
+    best = (cost(base, args.side, sim, walk, stance, seeds), x0)
+    print(f"start: cost {best[0][0]:.3f} {best[0][1]}", flush=True)
+    es = cma.CMAEvolutionStrategy(x0, args.sigma, {"seed": args.seed + 1, "popsize": args.popsize, "verbose": -9})
+    t0 = time.time()
+    for gen in range(args.generations):
+        xs = es.ask()
+        costs = []
+        for x in xs:
+            c = cost(to_params(base, args.side, x), args.side, sim, walk, stance, seeds)
+            costs.append(c[0])
+            if c[0] < best[0][0]:
+                best = (c, np.array(x))
+        es.tell(xs, costs)
+        print(f"gen {gen}: min {min(costs):.3f} best {best[0][0]:.3f} {best[0][1]} ({time.time() - t0:.0f} s)", flush=True)
+    tuned = to_params(base, args.side, best[1])
+    check_seeds = [5000 + 1000 * args.seed + i for i in range(8)]
+    held_out = cost(tuned, args.side, sim, walk, stance, check_seeds)[1]
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    from importlib.metadata import version
+
+    import mujoco
+
+    history = start.get("history", [])
+    history.append({
+        "side": args.side,
+        "command": "scripts/tune_getup.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "seed": args.seed, "generations": args.generations, "popsize": args.popsize, "trials": args.trials,
+        "cost": round(best[0][0], 4), "tuning_trials": best[0][1], "held_out_trials": held_out,
+        "date": dt.date.today().isoformat(), "commit": commit,
+        "versions": {"rcsssmj": version("rcsssmj"), "mujoco": mujoco.__version__, "cma": cma.__version__},
+    })
+    Path(args.out).write_text(json.dumps({"params": tuned.to_dict(), "history": history}, indent=2) + "\n")
+    print(f"wrote {args.out}: {best[0]} held out {held_out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
