@@ -30,6 +30,7 @@ BENCHES = {
     "shootout": "bench.shootout",
     "scenarios": "bench.scenarios",
     "agent": "bench.agent",
+    "walk": "bench.walk",
 }
 
 
