@@ -102,6 +102,8 @@ from shared.schemas import EstimateLog, GroundTruth, SchemaError, TeamAgreement
 CYCLE_S = 0.02
 #: cycles of truth kept for late estimate batches
 TRUTH_WINDOW_CYCLES = 1500
+#: the longest step (m) a robot walks in one 20 ms cycle; a longer one is a beam or a placement
+MAX_WALK_STEP_M = 0.1
 LOST_ERROR_M = 0.5
 #: the localizer's confidence at which it vouches for its pose within 0.05 m and 1 degree
 CONFIDENT = 0.5
@@ -441,8 +443,43 @@ class GameEvaluator:
         self.unmatched_rows = 0
         #: pose rows of a robot the truth says is lying (not scored)
         self.fallen_pose_rows = 0
+        #: per side: unum -> (x, y, fallen) in the previous truth cycle; and the motion counts
+        self._motion_last: dict[str, dict[int, tuple[float, float, bool]]] = {"left": {}, "right": {}}
+        self._motion = {side: {"falls": 0, "fallen_samples": 0, "samples": 0, "walked_m": 0.0} for side in ("left", "right")}
+
+    def _on_motion(self, truth: GroundTruth) -> None:
+        """Falls (standing -> lying in the truth), lying samples and the distance walked, per side.
+        A step longer than ``MAX_WALK_STEP_M`` in one cycle is a beam or a placement, not walked."""
+        for a in truth.agents:
+            if a.side not in self._motion:
+                continue
+            m = self._motion[a.side]
+            last = self._motion_last[a.side].get(a.unum)
+            m["samples"] += 1
+            m["fallen_samples"] += int(a.fallen)
+            if last is not None:
+                if a.fallen and not last[2]:
+                    m["falls"] += 1
+                step = math.hypot(a.x - last[0], a.y - last[1])
+                if step <= MAX_WALK_STEP_M and not a.fallen:
+                    m["walked_m"] += step
+            self._motion_last[a.side][a.unum] = (a.x, a.y, a.fallen)
+
+    def motion_summary(self, side: str, cycle_s: float = 0.02) -> dict:
+        """``falls``, ``fallen_fraction`` (of player samples), ``falls_per_player_minute``, ``walked_m``
+        (all players), from the server's truth."""
+        m = self._motion[side]
+        minutes = m["samples"] * cycle_s / 60.0
+        return {
+            "falls": m["falls"],
+            "fallen_fraction": round(m["fallen_samples"] / m["samples"], 4) if m["samples"] else None,
+            "falls_per_player_minute": round(m["falls"] / minutes, 3) if minutes > 0 else None,
+            "walked_m": round(m["walked_m"], 2),
+        }
 
     def on_truth(self, truth: GroundTruth) -> None:
+        if truth.cycle not in self._truth:
+            self._on_motion(truth)
         if truth.play_mode == "PlayOn" and truth.cycle not in self._truth:
             for side in ("left", "right"):
                 if not any(a.side == side for a in truth.agents):

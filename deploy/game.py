@@ -683,6 +683,13 @@ def build_summary(
             summary["teams"][side]["motion"] = {
                 "walk_cycles": _sum_counter(io, "walks"),
                 "motion_ms_max": round(max(st.gauges.get("motion_ms", 0.0) for st in io), 3),
+                # the motion cores' own counts: falls they detected, get-ups started and ended upright
+                "falls_detected": int(sum(st.gauges.get("motion_falls", 0.0) for st in io)),
+                "getups": int(sum(st.gauges.get("motion_getups", 0.0) for st in io)),
+                "getups_done": int(sum(st.gauges.get("motion_getups_done", 0.0) for st in io)),
+                "kicks": int(sum(st.gauges.get("motion_kicks", 0.0) for st in io)),
+                # from the server's truth: falls, the lying share, falls per player-minute, metres walked
+                **mon.evaluator.motion_summary(side),
             }
         channel = mon.status.get(keys.team_status(team.name, "channel_emulator"))
         if channel is not None:

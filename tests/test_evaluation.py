@@ -133,3 +133,21 @@ def test_a_kick_between_two_players_at_the_ball_goes_to_the_side_it_was_kicked_f
     ev.on_truth(GroundTruth(2, 0.04, 0.0, "PlayOn", (hl - 2.9, 1.1, 0.04), (4.55, -4.01, 0.0), [attacker, defender]))
     left = ev.play_summary("left")
     assert (left["kicks"], left["shots"]) == (1, 1) and ev.play_summary("right")["kicks"] == 0
+
+
+def test_motion_summary_counts_falls_lying_time_and_walked_metres_but_not_beams():
+    ev = GameEvaluator()
+    rows = [  # (x, fallen) of the left player per cycle
+        (0.00, False), (0.05, False), (0.10, False), (0.10, True), (0.10, True), (0.10, False),
+        (5.00, False),  # a beam: not walked
+        (5.05, False), (5.05, True),
+    ]
+    for c, (x, fallen) in enumerate(rows):
+        ev.on_truth(GroundTruth(c, c * 0.02, 0.0, "PlayOn", ball=(2.0, 1.0, 0.04), ball_velocity=(0.0, 0.0, 0.0),
+                                agents=[AgentTruth("A", "left", 1, x, 0.0, 0.0, fallen=fallen)]))
+    m = ev.motion_summary("left")
+    assert m["falls"] == 2
+    assert m["fallen_fraction"] == pytest.approx(3 / 9, abs=1e-4)
+    assert m["walked_m"] == pytest.approx(0.15, abs=1e-6)
+    assert m["falls_per_player_minute"] == pytest.approx(2 / (9 * 0.02 / 60), rel=1e-3)
+    assert ev.motion_summary("right")["fallen_fraction"] is None
