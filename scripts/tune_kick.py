@@ -1,0 +1,225 @@
+#!/usr/bin/env python3
+"""Search the T1's kick keyframes with CMA-ES (``cma`` on PyPI) in the offline model
+(``services/motion/offline.py``: rcsssmj's world, control law and action delay), calibrate its
+speed table and write the result as a versioned parameter file.
+
+    .venv/bin/python scripts/tune_kick.py --seed 0 --generations 40 \\
+        --start services/motion/params/t1_kick.json --out services/motion/params/t1_kick.json
+
+Needs ``pip install -e '.[mujoco,tune]'``. One process, no pool (the machine is shared).
+
+Searched: every number of the start file's keyframes except the last (the walk's stance), in
+units of ``UNITS`` (so one sigma moves a length by a few centimetres, an angle by a tenth of a
+radian, a duration by a tenth of a second), and the constants of ``GLOBALS``. The swing keyframe's
+duration is searched as the fastest kick's. The cost of a candidate is the mean over ``--trials``
+seeded kicks (:func:`services.motion.kick.trial`: ±3 deg robot yaw, ±2 cm ball; left and right
+legs alternately; the same seeds for every candidate of a run) of
+
+* a fall during the kick or the 1.5 s after it: 20 - 10 × the fraction of that time it stood;
+* ``max(0, 6 - roll distance in m)`` (the benchmark asks a median of 5 m);
+* ``min(|direction error|, 45 deg) / 5 deg``;
+* ``0.3 ×`` the kick's duration in s.
+
+After the search, the speed table: the tuned kick with its swing lengthened in steps (``--table``)
+gives the median launch speed of each over ``--calib`` seeds; the slowest swings that still give a
+speed below the one before are kept. The roll fit ``distance = a v + b v²`` comes from those
+kicks. Held-out figures: ``--check`` fresh seeds at three asked speeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import datetime as dt
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from services.motion.kick import LEFT, RIGHT, Kick, KickParams, trial  # noqa: E402
+from services.motion.offline import OfflineT1  # noqa: E402
+from services.motion.walk import Walk  # noqa: E402
+
+#: search units of the keyframe keys
+UNITS = {"s": 0.1, "shift": 0.1, "torso_x": 0.02, "torso_y": 0.02, "torso_z": 0.02, "torso_roll": 0.05,
+         "torso_pitch": 0.05, "foot_x": 0.04, "foot_y": 0.02, "foot_z": 0.03, "foot_pitch": 0.1, "foot_yaw": 0.05}
+#: searched constants and their units
+GLOBALS = {"kp_leg": 100.0, "kd_leg": 2.0, "ball_gap_m": 0.02, "ball_y_m": 0.02,
+           "gyro_ankle_roll": 0.03, "gyro_ankle_pitch": 0.03, "gyro_hip_roll": 0.03, "gyro_hip_pitch": 0.03}
+
+
+def slots(params: KickParams) -> list[tuple]:
+    """(keyframe index, key) of every searched keyframe number, then ("g", key) of the constants."""
+    out = [(i, k) for i, f in enumerate(params.frames[:-1]) for k in sorted(f)]
+    return out + [("g", k) for k in GLOBALS if params.values.get(k) is not None]
+
+
+def to_x(params: KickParams) -> np.ndarray:
+    return np.array([(params.values[k] / GLOBALS[k]) if i == "g" else params.frames[i][k] / UNITS[k]
+                     for i, k in slots(params)])
+
+
+def to_params(base: KickParams, x: np.ndarray) -> KickParams:
+    """The candidate ``x`` as parameters (clipped into the file's ranges); raises ValueError if unusable."""
+    from services.motion.kick import FRAME_KEYS, PARAM_RANGES
+
+    data = copy.deepcopy(base.to_dict())
+    for (i, k), v in zip(slots(base), x):
+        if i == "g":
+            lo, hi = PARAM_RANGES[k]
+            data[k] = round(float(np.clip(v * GLOBALS[k], lo, hi)), 4)
+        else:
+            lo, hi = (0.06, 3.0) if k == "s" else FRAME_KEYS[k]
+            data["frames"][i][k] = round(float(np.clip(v * UNITS[k], lo, hi)), 4)
+    # the fastest kick: the searched swing
+    data["speed_table"] = [[data["frames"][base.swing]["s"], 1.0]]
+    return KickParams(data)
+
+
+def run_trials(params: KickParams, sim, walk, seeds, speed=None) -> list[dict]:
+    kick = Kick(walk, params)
+    return [trial(sim, walk, kick, LEFT if n % 2 == 0 else RIGHT, speed, seed) for n, seed in enumerate(seeds)]
+
+
+def cost_of(results: list[dict], hold_s: float = 1.5) -> float:
+    total = 0.0
+    for r in results:
+        if r["fell"]:
+            total += 20.0 - 10.0 * min(1.0, r["fell_at_s"] / (r["seconds"] + hold_s))
+        total += max(0.0, 6.0 - r["distance_m"])
+        total += min(abs(r["direction_err_deg"]), 45.0) / 5.0
+        total += 0.3 * r["seconds"]
+    return total / len(results)
+
+
+def summary(results: list[dict]) -> dict:
+    ok = [r for r in results if not r["fell"] and abs(r["direction_err_deg"]) <= 10.0 and r["distance_m"] >= 2.0]
+    return {
+        "trials": len(results),
+        "falls": sum(r["fell"] for r in results),
+        "success_fraction": round(len(ok) / len(results), 3),
+        "launch_mps_median": round(float(np.median([r["launch_mps"] for r in results])), 3),
+        "distance_m_median": round(float(np.median([r["distance_m"] for r in results])), 3),
+        "direction_err_deg_median_abs": round(float(np.median([abs(r["direction_err_deg"]) for r in results])), 2),
+        "direction_err_deg_max_abs": round(float(max(abs(r["direction_err_deg"]) for r in results)), 2),
+        "seconds": round(float(results[0]["seconds"]), 2),
+    }
+
+
+def calibrate(params: KickParams, sim, walk, seeds, factors) -> tuple[list, list, list]:
+    """Speed table rows (swing s, median launch m/s) for the tuned swing lengthened by ``factors``,
+    and every (launch, distance) pair of kicks that stood, for the roll fit."""
+    fastest = params.frames[params.swing]["s"]
+    rows, pairs, raw = [], [], []
+    for f in factors:
+        s = round(fastest * f, 3)
+        data = params.to_dict()
+        data["speed_table"] = [[s, 1.0]]
+        res = run_trials(KickParams(data), sim, walk, seeds)
+        up = [r for r in res if not r["fell"]]
+        v = float(np.median([r["launch_mps"] for r in res]))
+        raw.append({"swing_s": s, "launch_mps_median": round(v, 3), "falls": len(res) - len(up),
+                    "distance_m_median": round(float(np.median([r["distance_m"] for r in res])), 3)})
+        print(f"calibrate swing {s:.3f} s: launch {v:.2f} m/s, falls {len(res) - len(up)}", flush=True)
+        pairs += [(r["launch_mps"], r["distance_m"]) for r in up if r["touched"]]
+        if len(up) == len(res) and (not rows or v < rows[-1][1] - 0.05):
+            rows.append([s, round(v, 3)])
+    return rows, pairs, raw
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--generations", type=int, default=30)
+    ap.add_argument("--popsize", type=int, default=12)
+    ap.add_argument("--sigma", type=float, default=0.5)
+    ap.add_argument("--trials", type=int, default=4, help="kicks per candidate")
+    ap.add_argument("--minutes", type=float, default=1e9, help="stop the search after this wall time")
+    ap.add_argument("--calib", type=int, default=6, help="kicks per speed-table row")
+    ap.add_argument("--table", default="1,1.25,1.5,2,2.5,3", help="swing duration factors of the speed table")
+    ap.add_argument("--check", type=int, default=20, help="held-out kicks per asked speed")
+    ap.add_argument("--start", default=str(ROOT / "services/motion/params/t1_kick.json"))
+    ap.add_argument("--out", default=str(ROOT / "services/motion/params/t1_kick.json"))
+    args = ap.parse_args(argv)
+    try:
+        import cma
+    except ImportError:
+        print("scripts/tune_kick.py needs cma: pip install -e '.[mujoco,tune]'", file=sys.stderr)
+        return 2
+    start = json.loads(Path(args.start).read_text())
+    base = KickParams(start.get("params", start))
+    sim, walk = OfflineT1(), Walk()
+    seeds = [1000 * args.seed + i for i in range(args.trials)]
+    x0 = to_x(base)
+    t0 = time.time()
+    c0 = cost_of(run_trials(to_params(base, x0), sim, walk, seeds))
+    best = (c0, x0)
+    print(f"start: cost {c0:.3f}, {len(x0)} numbers searched", flush=True)
+    es = cma.CMAEvolutionStrategy(x0, args.sigma, {"seed": args.seed + 1, "popsize": args.popsize, "verbose": -9})
+    gens = 0
+    for gen in range(args.generations):
+        if time.time() - t0 > 60.0 * args.minutes:
+            break
+        xs = es.ask()
+        costs = []
+        for x in xs:
+            try:
+                c = cost_of(run_trials(to_params(base, x), sim, walk, seeds))
+            except ValueError:
+                c = 40.0  # a keyframe out of the legs' reach
+            costs.append(c)
+            if c < best[0]:
+                best = (c, np.array(x))
+        es.tell(xs, costs)
+        gens += 1
+        print(f"gen {gen}: min {min(costs):.3f} best {best[0]:.3f} ({time.time() - t0:.0f} s)", flush=True)
+    tuned = to_params(base, best[1])
+    factors = [float(f) for f in args.table.split(",")]
+    calib_seeds = [3000 + 1000 * args.seed + i for i in range(args.calib)]
+    rows, pairs, raw = calibrate(tuned, sim, walk, calib_seeds, factors)
+    data = tuned.to_dict()
+    if rows:
+        data["speed_table"] = rows
+    if len(pairs) >= 2:
+        v = np.array([p[0] for p in pairs])
+        d = np.array([p[1] for p in pairs])
+        a, b = np.linalg.lstsq(np.stack([v, v * v], axis=1), d, rcond=None)[0]
+        data["roll_fit"] = [round(float(a), 4), round(float(b), 4)]
+    final = KickParams(data)
+    vmin, vmax = min(r[1] for r in final.speed_table), max(r[1] for r in final.speed_table)
+    check_seeds = [5000 + 1000 * args.seed + i for i in range(args.check)]
+    held_out = {}
+    for v in sorted({vmax, round(0.5 * (vmin + vmax), 3), vmin}, reverse=True):
+        res = run_trials(final, sim, walk, check_seeds, speed=v)
+        s = summary(res)
+        s["asked_mps"] = v
+        s["launch_within_20pct"] = round(float(np.mean([abs(r["launch_mps"] - v) <= 0.2 * v for r in res])), 3)
+        held_out[f"{v:.2f}"] = s
+        print(f"held out at {v:.2f} m/s: {s}", flush=True)
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    from importlib.metadata import version
+
+    import mujoco
+
+    history = start.get("history", [])
+    history.append({
+        "command": "scripts/tune_kick.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "seed": args.seed, "generations": gens, "popsize": args.popsize, "trials": args.trials,
+        "sigma": args.sigma, "cost": round(best[0], 4), "start_cost": round(c0, 4),
+        "minutes": round((time.time() - t0) / 60.0, 1), "calibration": raw, "held_out": held_out,
+        "date": dt.date.today().isoformat(), "commit": commit,
+        "versions": {"rcsssmj": version("rcsssmj"), "mujoco": mujoco.__version__, "cma": cma.__version__},
+    })
+    Path(args.out).write_text(json.dumps({"params": final.to_dict(), "history": history}, indent=2) + "\n")
+    print(f"wrote {args.out}: cost {best[0]:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
