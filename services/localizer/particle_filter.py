@@ -22,6 +22,11 @@ Per percept (one server cycle, :meth:`Localizer.update`):
    lines, landmarks that should be in view but are not).
 3. Resampling, systematic, only when the effective sample size falls below
    ``resample_threshold * N`` (optionally KLD-sampling for an adaptive N).
+   Steps 1-3 idle while one confident hypothesis explains every frame
+   (``LocalizerParams.pf_idle``): a thousand particles then only repeat
+   what the refinement knows; the best hypothesis is still scored against
+   every frame, and the first frame it does not explain wakes the filter
+   with its particles drawn from the best's Gaussian.
 4. Estimate: a few refined hypotheses
    (:mod:`~services.localizer.hypotheses`), each a Gauss-Newton optimum of
    the same likelihood carried from frame to frame
@@ -197,6 +202,14 @@ class LocalizerParams:
     pf_birth_mass: float = 0.3
     #: below this particle mass near the best hypothesis, particles are drawn from it
     pf_support_mass: float = 0.2
+    #: let the particle filter idle while the refined estimate needs no help from it: the best
+    #: hypothesis is the only plausible one (probability >= ``pf_idle_probability``), explains at
+    #: least ``doubt_explained`` of every frame and holds the particles' mass. Idle, the particles
+    #: are neither moved nor weighted; the first frame the best does not explain (a push, a
+    #: kidnap: it is scored every frame), a referee's play-mode change or a fall wakes the
+    #: filter, its particles drawn from the best's Gaussian, and that frame is handled as usual
+    pf_idle: bool = True
+    pf_idle_probability: float = 0.99
     #: the confidence is the probability of an error within these bounds
     vouch_xy: float = 0.05
     vouch_theta: float = math.radians(1.0)
@@ -380,6 +393,11 @@ class Localizer:
         return view
 
     @property
+    def particles_idle(self) -> bool:
+        """Whether the particle filter idles (``LocalizerParams.pf_idle``): its particles are then stale."""
+        return self._pf_idle
+
+    @property
     def hypotheses(self) -> HypothesisSet:
         """The refined hypotheses (best first); read them, do not change them."""
         return self._hypotheses
@@ -411,6 +429,7 @@ class Localizer:
         self._weights = np.full(n, 1.0 / n)
         self._diffusion_var = (0.0, 0.0)
         self._pending_turn = 0.0
+        self._pf_idle = False
 
     def beam(self, x: float, y: float, theta: float) -> None:
         """The agent was beamed to (x m, y m, theta rad) of its team frame: start there, with the beam noise."""
@@ -449,6 +468,7 @@ class Localizer:
         self._weights = np.full(n, 1.0 / n)
         self._diffusion_var = (0.0, 0.0)
         self._pending_turn = 0.0
+        self._pf_idle = False
         # the pose is in the team frame, so it also tells the field's halves apart: one hypothesis
         self._hypotheses.clear()
         cov = np.diag([xy_half_range**2 / 3.0] * 2 + [theta_half_range**2 / 3.0])
@@ -503,8 +523,9 @@ class Localizer:
         if percept.odometry is not None and self._prev_odometry is not None:
             delta = odometry_delta(self._prev_odometry, percept.odometry)
             quiet = still and delta == (0.0, 0.0, 0.0) and not self._contact
-            self._apply_diffusion()
-            self._particles = move_particles(self._particles, delta, p.motion, self.rng, quiet)
+            if not self._pf_idle:
+                self._apply_diffusion()
+                self._particles = move_particles(self._particles, delta, p.motion, self.rng, quiet)
             self._hypotheses.predict(delta, motion_covariance(delta, p.motion, quiet), dz_var)
         elif dt > 0.0:
             rate_xy = p.motion.still_xy if still else p.motion.moving_xy
@@ -573,6 +594,7 @@ class Localizer:
             var_th = self.params.fall_theta_sd**2
             self._diffusion_var = (self._diffusion_var[0] + var_xy, self._diffusion_var[1] + var_th)
             self._hypotheses.diffuse(np.diag([var_xy, var_xy, var_th]), 0.0)
+            self._wake()
         self._fallen = fallen
 
     # --- observation ----------------------------------------------------------------------------
@@ -589,23 +611,61 @@ class Localizer:
             self._dz = (mean, var)
         return mean, var
 
+    def _wake(self) -> None:
+        """End the particle filter's idling: particles drawn from the best hypothesis's Gaussian."""
+        if not self._pf_idle:
+            return
+        self._pf_idle = False
+        best = self._hypotheses.best
+        self._diffusion_var = (0.0, 0.0)
+        self._pending_turn = 0.0
+        if best is None:
+            self._scatter()
+            return
+        n = len(self._particles)
+        cov = best.track.cov[:3, :3] + np.diag([0.01**2, 0.01**2, math.radians(0.3) ** 2])
+        new = self.rng.multivariate_normal(best.pose, cov, n)
+        new[:, 2] = _wrap(new[:, 2])
+        self._particles = new
+        self._weights = np.full(n, 1.0 / n)
+
+    def _may_idle(self) -> bool:
+        """Whether the particle filter may idle after this frame (``LocalizerParams.pf_idle``)."""
+        p = self.params
+        best = self._hypotheses.best
+        return (
+            p.pf_idle
+            and p.estimator == "refined"
+            and p.sensor_reset
+            and not p.resample_every_frame
+            and best is not None
+            and not self._reset_pending
+            and best.explained >= p.doubt_explained
+            and self._hypotheses.probability_of_best() >= p.pf_idle_probability
+        )
+
     def _observation_update(self, frame: FrameObservations) -> None:
         p = self.params
-        self._apply_diffusion()
         dz, dz_var = self._frame_dz(frame)
         likelihood = FrameLikelihood(frame, self._geometry, p.likelihood, dz, dz_var)
-        if p.resample_every_frame:
-            self._resample(multinomial=True)
         best = self._hypotheses.best
-        score = likelihood(self._particles, explained=best is None)
-        ll = score.log_likelihood
         if best is not None:
             # the predicted best pose against this frame, negative evidence included
             best_score = likelihood(best.pose[None, :], negative_lines=True)
             explained = float(best_score.explained[0])
             best_ll = float(best_score.log_likelihood[0])
             informative = float(best_score.n_items[0]) >= 2.0
-        else:
+            if self._pf_idle:
+                if not self._suspect and (explained >= p.doubt_explained or not informative):
+                    self._idle_frame(likelihood, explained, best_score.n_observations)
+                    return
+                self._wake()
+        self._apply_diffusion()
+        if p.resample_every_frame:
+            self._resample(multinomial=True)
+        score = likelihood(self._particles, explained=best is None)
+        ll = score.log_likelihood
+        if best is None:
             explained = float(np.dot(self._weights, score.explained))
             best_ll = -np.inf
             informative = score.n_observations >= 2
@@ -663,6 +723,30 @@ class Localizer:
         }
         if p.estimator == "refined":
             self._refine(likelihood)
+            self._pf_idle = (
+                self._may_idle()
+                and not injected
+                and self._mass_near(self._hypotheses.best.pose) >= 1.0 - p.pf_birth_mass
+            )
+        self._vision_frames += 1
+
+    def _idle_frame(self, likelihood: FrameLikelihood, explained: float, n_observations: int) -> None:
+        """A vision frame while the particle filter idles: only the hypotheses are refined."""
+        self._bad_frames = 0
+        n = len(self._particles)
+        self.last_update = {
+            "explained": explained,
+            "ess": float(n),
+            "resampled": False,
+            "injected": 0,
+            "kidnapped": False,
+            "n_observations": n_observations,
+            "idle": True,
+        }
+        self._hypotheses.update(likelihood, self.params.refine if self._contact else self._refine_alone)
+        self._follow_best()
+        if not self._may_idle():
+            self._wake()
         self._vision_frames += 1
 
     def _max_particles(self) -> int:
@@ -785,13 +869,9 @@ class Localizer:
             hyps.add(mode.mean, dz, self._dz[1] + 0.01**2, start, cov, calibration=self._calibration)
         # unseen motion needs someone to cause it: fade the prior only with a robot near (refine.py)
         hyps.update(likelihood, p.refine if self._contact else self._refine_alone)
-        best = hyps.best
+        best = self._follow_best()
         if best is None:
             return
-        # the running camera height follows the best hypothesis (it is used when none is left)
-        self._dz = (float(best.track.mean[3]), float(best.track.cov[3, 3]))
-        if best.track.estimates_calibration:
-            self._calibration = (best.track.mean[4:6].copy(), best.track.cov[4:6, 4:6].copy())
         if self._mass_near(best.pose) < p.pf_support_mass:
             # the particles lost the best hypothesis (a resampling drift, a late kidnap detection):
             # draw some from its Gaussian so that the filter keeps following it
@@ -800,6 +880,15 @@ class Localizer:
             new = self.rng.multivariate_normal(best.pose, cov, n)
             new[:, 2] = _wrap(new[:, 2])
             self._replace_lightest(new)
+
+    def _follow_best(self):
+        """The running camera height and calibration follow the best hypothesis (used when none is left)."""
+        best = self._hypotheses.best
+        if best is not None:
+            self._dz = (float(best.track.mean[3]), float(best.track.cov[3, 3]))
+            if best.track.estimates_calibration:
+                self._calibration = (best.track.mean[4:6].copy(), best.track.cov[4:6, 4:6].copy())
+        return best
 
     def _make_estimate(self) -> PoseEstimate:
         p = self.params
