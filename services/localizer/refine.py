@@ -163,26 +163,24 @@ class PoseTrack:
         """
         x, y, th, dz = state[:4]
         c, s = math.cos(th), math.sin(th)
-        vx = frame.landmark_field[:, 0] - x
-        vy = frame.landmark_field[:, 1] - y
+        lf, lb = frame.landmark_field, frame.landmark_body
+        vx = lf[:, 0] - x
+        vy = lf[:, 1] - y
         bx = c * vx + s * vy
         by = -s * vx + c * vy
-        e = np.column_stack(
-            (
-                bx - frame.landmark_body[:, 0],
-                by - frame.landmark_body[:, 1],
-                frame.landmark_field[:, 2] - frame.landmark_body[:, 2] - dz,
-            )
-        )
-        k = len(e)
+        k = len(lf)
         n = len(state)
+        e = np.empty((k, 3))
+        e[:, 0] = bx - lb[:, 0]
+        e[:, 1] = by - lb[:, 1]
+        e[:, 2] = lf[:, 2] - lb[:, 2] - dz
         jac = np.zeros((k, 3, n))
         if n == 6:
             # d(predicted point)/d(ex, ey): the offset rotated into the body frame, minus its part
             # along the line of sight
             to_body = np.array([[c, s], [-s, c], [0.0, 0.0]])
             jac[:, :, 4:6] = frame.landmark_sight_perp @ to_body
-            e += np.einsum("kij,j->ki", jac[:, :, 4:6], state[4:6])
+            e += jac[:, :, 4:6] @ state[4:6]
         jac[:, 0, 0] = -c
         jac[:, 1, 0] = s
         jac[:, 0, 1] = -s
@@ -190,9 +188,9 @@ class PoseTrack:
         jac[:, 0, 2] = by
         jac[:, 1, 2] = -bx
         jac[:, 2, 3] = -1.0
-        r = np.einsum("kij,kj->ki", chol_inv, e)
-        jw = np.einsum("kij,kjl->kil", chol_inv, jac)
-        return r, jw, np.sum(r * r, axis=1)
+        r = (chol_inv @ e[:, :, None])[:, :, 0]
+        jw = chol_inv @ jac
+        return r, jw, np.einsum("ki,ki->k", r, r)
 
     @staticmethod
     def _associate(state: np.ndarray, frame: FrameObservations, segments: np.ndarray, max_distance: float):
@@ -224,42 +222,49 @@ class PoseTrack:
         n = len(state)
         c, s = math.cos(th), math.sin(th)
         p = frame.line_body
-        fx = x + c * p[:, 0] - s * p[:, 1]
-        fy = y + s * p[:, 0] + c * p[:, 1]
-        f = np.column_stack((fx, fy))
+        px, py = p[:, 0], p[:, 1]
+        ox = c * px - s * py  # the point relative to the body, in the field frame
+        oy = s * px + c * py
+        fx, fy = x + ox, y + oy
         if n == 6:
-            f = f - state[4:6]
-        a = seg[:, :2]
-        ab = seg[:, 2:] - a
-        u = np.column_stack((-ab[:, 1], ab[:, 0]))
-        u /= np.maximum(np.hypot(u[:, 0], u[:, 1]), 1e-12)[:, None]
-        r_ground = np.sum(u * (f - a), axis=1)
+            fx, fy = fx - state[4], fy - state[5]
+        ux, uy = -(seg[:, 3] - seg[:, 1]), seg[:, 2] - seg[:, 0]
+        norm = np.maximum(np.hypot(ux, uy), 1e-12)
+        ux, uy = ux / norm, uy / norm
+        r_ground = ux * (fx - seg[:, 0]) + uy * (fy - seg[:, 1])
         r_height = p[:, 2] + dz
-        # covariance of (u . f, z): rotate the body-frame covariance into the field frame
-        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        # covariance of (u . f, z): the body-frame covariance seen along the normal turned into the
+        # body frame (R^T u), so that no (P, 3, 3) rotation is needed
         line_cov = frame.line_cov_without_calibration if self.estimates_calibration else frame.line_cov
-        cov = rot @ line_cov @ rot.T
-        va = np.einsum("pi,pij,pj->p", u, cov[:, :2, :2], u)
-        vb = np.einsum("pi,pi->p", u, cov[:, :2, 2])
-        vz = cov[:, 2, 2]
+        bu_x = c * ux + s * uy
+        bu_y = c * uy - s * ux
+        va = bu_x * bu_x * line_cov[:, 0, 0] + 2.0 * bu_x * bu_y * line_cov[:, 0, 1] + bu_y * bu_y * line_cov[:, 1, 1]
+        vb = bu_x * line_cov[:, 0, 2] + bu_y * line_cov[:, 1, 2]
+        vz = line_cov[:, 2, 2]
         sa = np.sqrt(va)
-        cond = np.sqrt(np.maximum(vz - vb * vb / va, 1e-12))
+        kb = vb / va
+        cond = np.sqrt(np.maximum(vz - vb * kb, 1e-12))
         # whitening by the inverse Cholesky factor of [[va, vb], [vb, vz]]
-        w1 = r_ground / sa
-        w2 = (r_height - (vb / va) * r_ground) / cond
-        j_ground = np.zeros((len(f), n))
-        j_ground[:, 0] = u[:, 0]
-        j_ground[:, 1] = u[:, 1]
-        j_ground[:, 2] = u[:, 0] * -(fy - y) + u[:, 1] * (fx - x)
+        count = len(fx)
+        jw = np.zeros((count, 2, n))
+        r = np.empty((count, 2))
+        r[:, 0] = r_ground / sa
+        r[:, 1] = (r_height - kb * r_ground) / cond
+        jg0, jg1, jg2 = ux / sa, uy / sa, (uy * ox - ux * oy) / sa
+        jw[:, 0, 0] = jg0
+        jw[:, 0, 1] = jg1
+        jw[:, 0, 2] = jg2
+        g = -kb * sa / cond  # the ground row's share in the height row
+        jw[:, 1, 0] = g * jg0
+        jw[:, 1, 1] = g * jg1
+        jw[:, 1, 2] = g * jg2
+        jw[:, 1, 3] = 1.0 / cond
         if n == 6:
-            j_ground[:, 4:6] = -u
-        j_height = np.zeros((len(f), n))
-        j_height[:, 3] = 1.0
-        jw1 = j_ground / sa[:, None]
-        jw2 = (j_height - (vb / va)[:, None] * j_ground) / cond[:, None]
-        r = np.column_stack((w1, w2))
-        jw = np.stack((jw1, jw2), axis=1)
-        return r, jw, np.sum(r * r, axis=1)
+            jw[:, 0, 4] = -jg0
+            jw[:, 0, 5] = -jg1
+            jw[:, 1, 4] = -g * jg0
+            jw[:, 1, 5] = -g * jg1
+        return r, jw, r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]
 
     # --- update --------------------------------------------------------------------------
     def update(self, frame: FrameObservations, field_team: FieldModel, settings: RefineSettings) -> RefineResult:
@@ -366,23 +371,32 @@ class PoseTrack:
         gradient = prior_info @ diff
         n_obs = n_in = 0
         chi2 = float(diff @ prior_info @ diff)
+        rows_j, rows_r, rows_w = [], [], []
         if frame.n_landmarks:
             r, jw, m = self._landmark_terms(state, frame, lm_chol_inv)
             w = _huber_weights(m, settings.huber_k) * admit_lm
-            hessian += np.einsum("k,kil,kim->lm", w, jw, jw)
-            gradient += np.einsum("k,kil,ki->l", w, jw, r)
+            rows_j.append(jw.reshape(-1, len(state)))
+            rows_r.append(r.ravel())
+            rows_w.append(np.repeat(w, 3))
             n_obs += len(m)
             n_in += int(np.count_nonzero(admit_lm & (m <= settings.landmark_gate)))
-            chi2 += float(np.sum(w * m))
+            chi2 += float(np.dot(w, m))
         if lines is not None:
             seg, admitted = lines
             r, jw, m = self._line_terms(state, frame, seg)
             w = _huber_weights(m, settings.huber_k) * admitted
-            hessian += np.einsum("p,pil,pim->lm", w, jw, jw)
-            gradient += np.einsum("p,pil,pi->l", w, jw, r)
+            rows_j.append(jw.reshape(-1, len(state)))
+            rows_r.append(r.ravel())
+            rows_w.append(np.repeat(w, 2))
             n_obs += len(m)
             n_in += int(np.count_nonzero(admitted & (m <= settings.line_gate)))
-            chi2 += float(np.sum(w * m))
+            chi2 += float(np.dot(w, m))
+        if rows_j:
+            # every whitened residual row at once: H += J^T W J, g += J^T W r
+            j = rows_j[0] if len(rows_j) == 1 else np.concatenate(rows_j)
+            wj = j * (rows_w[0] if len(rows_w) == 1 else np.concatenate(rows_w))[:, None]
+            hessian += wj.T @ j
+            gradient += wj.T @ (rows_r[0] if len(rows_r) == 1 else np.concatenate(rows_r))
         return hessian, gradient, (n_obs, n_in, chi2)
 
 
