@@ -130,7 +130,15 @@ def bottleneck_assignment(cost: np.ndarray) -> Assignment:
     if k == 0:
         return Assignment(np.zeros(0, dtype=int), 0.0, 0.0)
     levels = np.unique(cost)
-    lo, hi = 0, len(levels) - 1  # levels[hi] is always feasible
+    # Every row needs an entry <= t*, and with as many rows as columns every column too: the
+    # search starts at that bound, where the bottleneck usually is (one test instead of log2 of
+    # the levels).
+    bound = float(np.max(np.min(cost, axis=1)))
+    if k == m:
+        bound = max(bound, float(np.max(np.min(cost, axis=0))))
+    lo, hi = int(np.searchsorted(levels, bound)), len(levels) - 1  # levels[hi] is always feasible
+    if lo < hi and _feasible(cost, levels[lo]):
+        hi = lo
     while lo < hi:
         mid = (lo + hi) // 2
         if _feasible(cost, levels[mid]):

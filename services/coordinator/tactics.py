@@ -72,7 +72,7 @@ from shared.field import FieldModel, wrap_angle
 from shared.schemas import Action, AgentId, BallEstimate, Percept, Pose, TeamReport, WorldModel
 from shared.team_message import Role, TeamMessage
 from services.coordinator.hero_behaviour import HeroParams, around_ball, hero_action
-from services.coordinator.formation import FormationKind, FormationParams, FormationSelector, make_formation
+from services.coordinator.formation import Formation, FormationKind, FormationParams, FormationSelector, make_formation
 from services.coordinator.hero_vote import (
     GOALIE_UNUM,
     BallView,
@@ -487,6 +487,9 @@ class Tactician:
         #: the inputs of the last formation and role plan, and what they gave (see :meth:`_formation_and_plan`)
         self._plan_key: tuple | None = None
         self._plan_memo: RolePlan | None = None
+        #: the formation laid out for the last (kind, ball) (it is never mutated)
+        self._formation_key: tuple | None = None
+        self._formation_memo: Formation | None = None
         #: role plans computed, and reused because their inputs had not changed
         self.plans_computed = 0
         self.plans_reused = 0
@@ -573,8 +576,13 @@ class Tactician:
         if key == self._plan_key and self._plan_memo is not None:
             self.plans_reused += 1
             return self._plan_memo
-        formation = make_formation(kind, ball_xy, self.field, self.players, self.params.formation)
-        plan = plan_roles(positions, formation, hero, vectors)
+        formation_key = (kind, tuple(ball_xy))
+        if formation_key != self._formation_key:
+            # the agreed ball moves only when a message is heard: the layout often stays
+            self._formation_key = formation_key
+            self._formation_memo = make_formation(kind, ball_xy, self.field, self.players, self.params.formation)
+            self._formation_memo.targets.flags.writeable = False
+        plan = plan_roles(positions, self._formation_memo, hero, vectors)
         self._plan_key, self._plan_memo = key, plan
         self.plans_computed += 1
         return plan
