@@ -353,7 +353,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--random-s", type=float, default=20.0)
     p.add_argument("--goto-runs", type=int, default=3)
     p.add_argument("--getup-trials", type=int, default=5, help="trials from the front and from the back each")
-    p.add_argument("--json", action="store_true", help="print the JSON object only")
+    p.add_argument("--json", action="store_true", help="print the JSON object on one line")
+    p.add_argument("--write-profile", action="store_true",
+                   help="write the measured figures as the robot's motion profile (shared/profiles/t1.json), "
+                        "which the coordinator and the embedded world use")
     return p
 
 
@@ -374,8 +377,54 @@ def run(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"bench walk needs rcssservermj and mujoco: pip install -e '.[mujoco]' ({exc})") from None
     with sync_server() as (aport, mport):
         out = asyncio.run(_run(args, aport, mport))
+    if args.write_profile:
+        out["profile_written"] = str(write_profile(out, argv))
     print(json.dumps(out) if args.json else json.dumps(out, indent=2))
     return out
+
+
+def profile_of(result: dict, argv: list[str] | None = None):
+    """The capability profile (:class:`shared.motion_profile.MotionProfile`) a benchmark result measured."""
+    import datetime as dt
+    import subprocess
+
+    from shared.motion_profile import MotionProfile
+
+    sc = result["scenarios"]
+    figure = {"forward": "speed_mps", "backward": "speed_mps", "sideways": "speed_mps", "turn": "turn_dps"}
+    need = [k for k, f in figure.items() if (sc.get(k) or {}).get(f) is None]
+    if need:
+        raise ValueError(f"a profile needs every constant scenario walked without falling in at least one run; missing: {need}")
+    prof = result["profile"]
+    getup = result.get("getup") or {}
+    kick = result.get("kick") or {}
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    return MotionProfile(
+        robot=result["robot"],
+        forward_mps=sc["forward"]["speed_mps"],
+        backward_mps=sc["backward"]["speed_mps"],
+        sideways_mps=sc["sideways"]["speed_mps"],
+        turn_rps=round(math.radians(sc["turn"]["turn_dps"]), 4),
+        accel_mps2=prof["acc_x"],
+        turn_accel_rps2=prof["acc_omega"],
+        getup_front_s=(getup.get("front") or {}).get("median_s"),
+        getup_back_s=(getup.get("back") or {}).get("median_s"),
+        kick_max_speed_mps=kick.get("max_speed_mps"),
+        kick_distance_m=kick.get("distance_m"),
+        kick_duration_s=kick.get("duration_s"),
+        measured_by={"command": "apollo3d bench walk " + " ".join(argv or []), "seed": result["seed"],
+                     "server": result["server"], "date": dt.date.today().isoformat(), "commit": commit},
+    )
+
+
+def write_profile(result: dict, argv: list[str] | None = None):
+    from shared.motion_profile import profile_path
+
+    profile = profile_of(result, argv)
+    path = profile_path(profile.robot)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(profile.to_dict(), indent=2) + "\n")
+    return path
 
 
 if __name__ == "__main__":

@@ -96,9 +96,9 @@ class GamePlan:
     #: the server the deploy starts when no server_url is given: "embedded" (ours, SimSpark
     #: protocol) or "rcssservermj" (the league's MuJoCo server from PyPI, as a subprocess)
     server: str = "embedded"
-    #: rcssservermj: roll the ball to a random spot this often in PlayOn (s; 0 never), so that
-    #: standing robots (no walk engine on real servers yet) still have a moving ball to track
-    roll_ball_every_s: float = 4.0
+    #: rcssservermj: roll the ball to a random spot this often in PlayOn (s; 0 never: the robots
+    #: walk and play it themselves), for tracking tests with standing robots (agent_io walk = false)
+    roll_ball_every_s: float = 0.0
     monitor_port: int = 0
     start_timeout_s: float = 180.0
     json_output: bool = False

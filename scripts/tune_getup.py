@@ -7,14 +7,16 @@ as a versioned parameter file.
         --start services/motion/params/t1_getup.json --out services/motion/params/t1_getup.json
 
 Needs ``pip install -e '.[mujoco,tune]'``. One process. Every number of the start file's keyframes
-of ``--side`` is searched except the last keyframe (the walk's stance): joint angles in units of
+of ``--side`` is searched except the joints of the front's last keyframe (the walk's stance; its
+duration is searched): joint angles in units of
 30 deg, durations in units of 0.3 s (at least 0.1 s each). The cost of a candidate is the mean over
 ``--trials`` seeded lying poses (:func:`services.motion.getup.lay_down`; the same seeds for every
 candidate of a run) of
 
 * a get-up that ends standing (:func:`services.motion.getup.trial`): its duration in seconds;
-* otherwise 10 - 2 × the highest torso-up value reached - 4 × the highest torso height reached
-  relative to standing (so that getting further counts before anything succeeds);
+* otherwise 10 - the highest torso-up value reached - 2 × the highest torso height reached
+  relative to standing - the same two at the end of the hold (so that getting further, and staying
+  there, counts before anything succeeds);
 * from the back, a roll that does not end on the front (the up direction's torso-x component
   ``up_x`` above -0.8, :func:`services.motion.getup.roll_trial`): 14 - 2 × (1 - ``up_x``).
 
@@ -49,8 +51,10 @@ MIN_S = 0.1
 def slots(params: GetUpParams, side: str) -> list[tuple[int, str]]:
     """(keyframe index, key) of every searched number."""
     frames = params.frames[side]
-    searched = frames if side == "back" else frames[:-1]  # the front's last keyframe is the stance
-    return [(i, k) for i, f in enumerate(searched) for k in sorted(f)]
+    out = [(i, k) for i, f in enumerate(frames[:-1]) for k in sorted(f)]
+    # the front's last keyframe is the walk's stance: only its duration is searched
+    out += [(len(frames) - 1, k) for k in sorted(frames[-1]) if side == "back" or k == "s"]
+    return out
 
 
 def to_x(params: GetUpParams, side: str) -> np.ndarray:
@@ -82,7 +86,8 @@ def cost(params: GetUpParams, side: str, sim, walk, stance, seeds) -> tuple[floa
             ok += 1
             secs.append(r["seconds"])
         else:
-            total += 10.0 - 2.0 * max(0.0, r["max_up"]) - 4.0 * min(1.0, r["max_z"] / stand_z)
+            total += 10.0 - max(0.0, r["max_up"]) - 2.0 * min(1.0, r["max_z"] / stand_z) \
+                - max(0.0, r["up_end"]) - 2.0 * min(1.0, r["z_end"] / stand_z)
     return total / len(seeds), {"success": ok, "trials": len(seeds), "median_s": float(np.median(secs)) if secs else None}
 
 
@@ -121,6 +126,9 @@ def main(argv=None) -> int:
             costs.append(c[0])
             if c[0] < best[0][0]:
                 best = (c, np.array(x))
+                # a checkpoint, so that a search stopped early still leaves its best
+                Path(args.out + ".best.json").write_text(json.dumps(
+                    {"params": to_params(base, args.side, best[1]).to_dict(), "cost": best[0][0], "trials": best[0][1]}, indent=2))
         es.tell(xs, costs)
         print(f"gen {gen}: min {min(costs):.3f} best {best[0][0]:.3f} {best[0][1]} ({time.time() - t0:.0f} s)", flush=True)
     tuned = to_params(base, args.side, best[1])

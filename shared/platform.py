@@ -48,6 +48,9 @@ class Platform:
     measurement: VisionModel | None = None
     #: the vision perceptor reports field lines (SimSpark does; rcssservermj only markers)
     sees_lines: bool = True
+    #: the robot's measured motion profile (shared.motion_profile) the coordinator plans with;
+    #: empty: none measured on this server
+    motion_profile: str = ""
 
     def field_model(self, name: str = "") -> "FieldModel":
         """The field model called ``name`` (:func:`shared.field.field_by_name`); empty: this platform's."""
@@ -63,7 +66,8 @@ class Platform:
 
 SIMSPARK = Platform("simspark", NAO, SIMSPARK_VISION, "simspark", "text")
 RCSSSERVERMJ = Platform(
-    "rcssservermj", T1, MUJOCO_VISION, "rcssservermj_7v7", "compact", MUJOCO_MEASUREMENT_MODEL, sees_lines=False
+    "rcssservermj", T1, MUJOCO_VISION, "rcssservermj_7v7", "compact", MUJOCO_MEASUREMENT_MODEL, sees_lines=False,
+    motion_profile="T1",
 )
 
 PLATFORMS: dict[str, Platform] = {p.name: p for p in (SIMSPARK, RCSSSERVERMJ)}

@@ -46,3 +46,36 @@ def test_t1_walks_1_5_m_and_turns_90_degrees_on_the_server(tmp_path):
     yaw = np.unwrap([yaw_of_quaternion(q) for q in quat])
     turned = math.degrees(yaw[-1] - yaw[at_turn])
     assert turned >= 90.0, f"turned {turned:.0f} deg"
+
+
+def test_t1_laid_on_its_front_and_on_its_back_gets_up_on_the_server():
+    """The monitor lays the robot down (move3d, a scene set-up); the motion core notices the fall from its
+    IMU and gets up with its own joints within the rules' 15 s on the ground."""
+    import asyncio
+
+    from bench.walk import AGENT, TEAM, Bench, getup
+    from services.motion.core import MotionCore
+    from services.motion.live import open_monitor, sync_server
+    from shared.framing import write_frame
+
+    async def session(aport, mport):
+        monitor, mtask = await open_monitor(mport)
+        reader, writer = await asyncio.open_connection("127.0.0.1", aport)
+        try:
+            write_frame(writer, f"(init T1 {TEAM} {AGENT.unum})".encode())
+            await writer.drain()
+            b = Bench(reader, writer, monitor, MotionCore())
+            await b.read()
+            await b.beam(-5.0, 0.0, 0.0, settle_s=2.0)
+            stand_z = float(b.pos[2])
+            rng = np.random.default_rng(3)
+            return {side: await getup(b, rng, side, 1, stand_z) for side in ("front", "back")}
+        finally:
+            writer.close()
+            monitor.close()
+            mtask.cancel()
+
+    with sync_server() as (aport, mport):
+        result = asyncio.run(session(aport, mport))
+    assert result["front"]["success_fraction"] == 1.0, result
+    assert result["back"]["success_fraction"] == 1.0, result

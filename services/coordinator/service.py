@@ -75,6 +75,19 @@ class CoordinatorSettings:
             raise ValueError(f"profile must be one of {', '.join(PROFILES)}, not {self.profile!r}")
 
 
+def _capped_by_profile(params: BehaviourParams, robot: str) -> BehaviourParams:
+    """``params`` with the walk limits no faster than ``robot``'s measured motion profile (none: unchanged)."""
+    if not robot:
+        return params
+    from shared.motion_profile import behaviour_limits, load_profile
+
+    profile = load_profile(robot)
+    if profile is None:
+        return params
+    limits = behaviour_limits(profile)
+    return dataclasses.replace(params, **{k: min(getattr(params, k), v) for k, v in limits.items()})
+
+
 class CoordinatorService(Service):
     name = "coordinator"
 
@@ -83,7 +96,7 @@ class CoordinatorService(Service):
         self.settings = settings
         self.platform = platform_by_name(settings.platform)
         self.field = self.platform.field_model(settings.field)
-        self.params: BehaviourParams = settings.tactics.behaviour
+        self.params: BehaviourParams = _capped_by_profile(settings.tactics.behaviour, self.platform.motion_profile)
         self._poses: ByCycle[Pose] = ByCycle()
         self._worlds: ByCycle[WorldModel] = ByCycle()
         self._last_beam_cycle: int | None = None
@@ -166,7 +179,7 @@ class CoordinatorService(Service):
             players = self.settings.players or None
             self._tactician = Tactician(
                 percept.agent, self.field.in_team_frame(percept.agent.side), players, Profile(self.settings.profile),
-                self.settings.tactics,
+                dataclasses.replace(self.settings.tactics, behaviour=self.params),
             )
         return self._tactician
 

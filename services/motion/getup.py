@@ -205,11 +205,34 @@ class GetUp:
 # -- offline trials (the tuner, the tests and the benchmark share them) ------------------------------------
 
 
+_LYING: dict[tuple, tuple] = {}
+
+
 def lay_down(sim, side: str, seed: int, settle_s: float = 1.0):
     """Put the offline T1 (:class:`services.motion.offline.OfflineT1`) on its ``side`` as a fall leaves it:
     dropped from 0.3 m with its torso turned 90 deg (± 12 deg of roll, a random yaw) about its y axis,
     joints at seeded random angles within ±20 deg of straight (arms along the body), limp (kp 20)
-    for ``settle_s``. Returns the last observation."""
+    for ``settle_s``. Returns the last observation. The settled state is kept per (sim, side, seed), so a
+    search that tries many motions from the same poses simulates each fall once."""
+    key = (id(sim), side, seed, settle_s)
+    if key in _LYING:
+        state, gain, bias, pending = _LYING[key]
+        mj, d, m = sim._mj, sim.data, sim.model
+        mj.mj_setState(m, d, state, mj.mjtState.mjSTATE_INTEGRATION | mj.mjtState.mjSTATE_WARMSTART)
+        m.actuator_gainprm[:], m.actuator_biasprm[:] = gain, bias
+        sim._pending = pending.copy()
+        mj.mj_forward(m, d)
+        return sim.observe()
+    obs = _lay_down(sim, side, seed, settle_s)
+    mj, d, m = sim._mj, sim.data, sim.model
+    spec = mj.mjtState.mjSTATE_INTEGRATION | mj.mjtState.mjSTATE_WARMSTART
+    state = np.empty(mj.mj_stateSize(m, spec))
+    mj.mj_getState(m, d, state, spec)
+    _LYING[key] = (state, m.actuator_gainprm.copy(), m.actuator_biasprm.copy(), sim._pending.copy())
+    return obs
+
+
+def _lay_down(sim, side: str, seed: int, settle_s: float):
     mj = sim._mj
     rng = np.random.default_rng(seed)
     sim.reset(0.0, 0.0, 0.0)
@@ -268,6 +291,7 @@ def trial(sim, walk, getup: "GetUp", side: str, seed: int, hold_s: float = 1.5) 
     after having been up)."""
     from services.motion.offline import torso_up
 
+    stand_z = standing_height(sim, walk)  # before the fall: measuring it resets the model
     obs = lay_down(sim, side, seed)
     getup.start(side, obs.q_deg)
     t = 0.0
@@ -286,7 +310,6 @@ def trial(sim, walk, getup: "GetUp", side: str, seed: int, hold_s: float = 1.5) 
     walk.reset(obs.q_deg)
     walk.command(0.0, 0.0, 0.0)
     ok = True
-    stand_z = standing_height(sim, walk)
     n_hold = int(round(hold_s / DT))
     for k in range(n_hold):
         cmd = walk.step(np.radians(obs.gyro_dps), obs.acc)

@@ -94,6 +94,9 @@ class SimulatorSettings:
     #: the robots' torsos sway, lean and jolt as a real walk's do, and no odometry is sent, as on
     #: the real servers (services.simulator.world.WorldParams.real_walk); off: an upright torso and ODO
     real_walk: bool = False
+    #: stand in for this robot's measured motion (shared.motion_profile, e.g. "T1"): its top speeds,
+    #: accelerations, turn rate, get-up time and kick; empty: the world's own defaults
+    motion_profile: str = ""
     #: SimSpark's setSenseMyPos/Orien/BallPos: ground truth inside perceptions
     sense_truth: bool = False
     publish_truth: bool = True
@@ -145,7 +148,18 @@ class SimulatorService(Service):
         self.settings = settings
         self.field: FieldModel = field_by_name(settings.field)
         seeds = np.random.SeedSequence(settings.seed).spawn(2)
-        world_params = WorldParams.real_walk() if settings.real_walk else WorldParams()
+        overrides = {}
+        if settings.motion_profile:
+            from shared.motion_profile import load_profile, world_overrides
+
+            profile = load_profile(settings.motion_profile)
+            if profile is None:
+                raise ValueError(
+                    f"simulator.motion_profile {settings.motion_profile!r} has no measured profile "
+                    "(shared/profiles/); measure one with apollo3d bench walk --write-profile, or leave it empty"
+                )
+            overrides = world_overrides(profile)
+        world_params = WorldParams.real_walk(**overrides) if settings.real_walk else WorldParams(**overrides)
         self.world = World(self.field, world_params, np.random.default_rng(seeds[0]))
         self.vision = VisionSensor(
             self.field, VisionParams(noise=settings.vision_noise), np.random.default_rng(seeds[1])
