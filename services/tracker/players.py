@@ -180,28 +180,20 @@ class PlayerTracks:
         for _ in range(max(int(cycles_ahead), 0)):
             x, p = self._propagate(x, p)
         ages = self._cycles + max(int(cycles_ahead), 0) - self._last_update
-        out = []
-        for i, (team, unum) in enumerate(self._keys):
-            out.append(
-                PlayerEstimate(
-                    team=team,
-                    unum=unum,
-                    teammate=team == own_team,
-                    x=float(x[i, 0]),
-                    y=float(x[i, 1]),
-                    vx=float(x[i, 2]),
-                    vy=float(x[i, 3]),
-                    cov=tuple(float(c) for c in p[i].ravel()),
-                    age_s=float(ages[i] * self.params.cycle_s),
-                    lost=bool(ages[i] > self._timeout_cycles),
-                )
-            )
-        return out
+        # one conversion to Python floats per array, not one per element
+        states = x.tolist()
+        covs = p.reshape(len(p), 16).tolist()
+        lost = (ages > self._timeout_cycles).tolist()
+        age_s = (ages * self.params.cycle_s).tolist()
+        return [
+            PlayerEstimate(team, unum, team == own_team, sx, sy, svx, svy, tuple(c), a, l)
+            for (team, unum), (sx, sy, svx, svy), c, a, l in zip(self._keys, states, covs, age_s, lost)
+        ]
 
     # -- time update ---------------------------------------------------------------
     def _propagate(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         f = self._f
-        return x @ f.T, np.einsum("ij,njk,lk->nil", f, p, f) + self._q
+        return x @ f.T, f @ p @ f.T + self._q
 
     def predict(self, cycles: int = 1) -> None:
         """Advance every track by ``cycles`` server cycles (>= 0)."""
