@@ -31,13 +31,15 @@ import asyncio
 import contextlib
 import json
 import logging
+import os
+import re
 import signal
 import socket
 import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Awaitable, Callable
+from typing import Any, Awaitable, Callable, Sequence
 
 from shared import keys
 from shared.field import SIMSPARK_FIELD, FieldModel, field_by_name
@@ -502,6 +504,96 @@ def mujoco_specs(
     return specs
 
 
+def process_cpu_s(pid: int) -> float | None:
+    """CPU time (s, user + system, all threads) of process ``pid`` from ``/proc``; None when it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            # the command name (field 2) may hold spaces: the fields after its ")" start with field 3
+            fields = f.read().rsplit(b")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime: fields 14, 15
+
+
+class CpuMeter:
+    """The CPU the game's processes on this host used between two snapshots (the summary's ``cpu``).
+
+    :meth:`start` at the first clock, :meth:`stop` when the game ends: for
+    every supervised process (and this deploy process) the CPU time it used
+    in between, from ``/proc`` (10 ms ticks). ``per_agent_cycle_ms``: each
+    agent's CPU (its one process, or its services' processes) divided by
+    the cycles played, mean and max over the agents; an agent with a
+    process restarted in between is left out (``agents_restarted``).
+    ``total_cores``: the CPU of all the processes over the wall time, the
+    cores the game kept busy on average (a process that died in between
+    counts until its last snapshot only: not at all).
+    """
+
+    def __init__(self, team_names: Sequence[str]) -> None:
+        names = "|".join(re.escape(t) for t in sorted(team_names, key=len, reverse=True))
+        #: an agent's process: "<team>-<unum>" (process-per-agent) or "<team>-<unum>-<service>"
+        self._agent = re.compile(rf"^({names})-(\d+)(?:-[a-z_]+)?$") if names else None
+        self._start: tuple[float, int, dict[str, tuple[int, float]]] | None = None
+        self._stop: tuple[float, int, dict[str, tuple[int, float]]] | None = None
+
+    @staticmethod
+    def _snapshot(pids: dict[str, int]) -> dict[str, tuple[int, float]]:
+        out = {}
+        for name, pid in pids.items():
+            cpu = process_cpu_s(pid)
+            if cpu is not None:
+                out[name] = (pid, cpu)
+        own = os.times()
+        out["deploy"] = (os.getpid(), own.user + own.system)
+        return out
+
+    def start(self, pids: dict[str, int], cycle: int) -> None:
+        self._start = (time.monotonic(), cycle, self._snapshot(pids))
+
+    def stop(self, pids: dict[str, int], cycle: int) -> None:
+        if self._start is not None:
+            self._stop = (time.monotonic(), cycle, self._snapshot(pids))
+
+    def summary(self) -> dict[str, Any]:
+        if self._start is None or self._stop is None:
+            return {"per_agent_cycle_ms": None, "total_cores": None}
+        (t0, c0, before), (t1, c1, after) = self._start, self._stop
+        cycles = max(c1 - c0, 0)
+        used: dict[str, float] = {}
+        restarted: set[str] = set()
+        for name, (pid, cpu) in after.items():
+            was = before.get(name)
+            if was is not None and was[0] == pid:
+                used[name] = cpu - was[1]
+            else:
+                used[name] = cpu  # started in between: all its CPU is the game's
+                restarted.add(name)
+        agents: dict[tuple[str, int], float] = {}
+        broken: set[tuple[str, int]] = set()
+        for name, cpu in used.items():
+            m = self._agent.match(name) if self._agent is not None else None
+            if m is None:
+                continue
+            key = (m.group(1), int(m.group(2)))
+            agents[key] = agents.get(key, 0.0) + cpu
+            if name in restarted:
+                broken.add(key)
+        per_cycle = [1e3 * cpu / cycles for key, cpu in agents.items() if key not in broken] if cycles else []
+        wall = t1 - t0
+        return {
+            "per_agent_cycle_ms": {
+                "mean": round(sum(per_cycle) / len(per_cycle), 3),
+                "max": round(max(per_cycle), 3),
+            } if per_cycle else None,
+            "total_cores": round(sum(used.values()) / wall, 3) if wall > 0 else None,
+            "agents": len(per_cycle),
+            "agents_restarted": len(broken),
+            "cycles": cycles,
+            "wall_s": round(wall, 3),
+            "processes": len(used),
+        }
+
+
 async def wait_for_router(endpoint: str, timeout_s: float = 20.0) -> None:
     host, port = endpoint.split("/", 1)[1].rsplit(":", 1)
     deadline = time.monotonic() + timeout_s
@@ -879,6 +971,7 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
     interrupted = False
     side_tasks: list[asyncio.Task] = []
     watch: LivenessWatch | None = None
+    cpu = CpuMeter([t.name for t in plan.teams])
     try:
         for spec in net.router_specs():
             await sup.start(spec)
@@ -916,6 +1009,7 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
             if clock is not None and first_clock is None:
                 first_clock = clock
                 wall0 = time.monotonic()
+                cpu.start(sup.pids(), clock.cycle)
             if clock is not None and first_clock is not None and (clock.cycle - first_clock.cycle) * 0.02 >= plan.seconds:
                 break
             now = time.monotonic()
@@ -926,6 +1020,8 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
             await asyncio.sleep(0.05)
         interrupted = stop.is_set()
         wall_seconds = time.monotonic() - wall0
+        if mon.clock is not None:
+            cpu.stop(sup.pids(), mon.clock.cycle)
         # Who was alive at the end: another host's team stops its services on the same clock, possibly
         # before the final counters below are in.
         alive_at_end = set(mon.alive)
@@ -942,6 +1038,7 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
             mon.clock = final_clock
         summary = build_summary(plan, mon, sup, expected, wall_seconds, first_clock, alive_at_end)
         summary["interrupted"] = interrupted
+        summary["cpu"] = cpu.summary()
         summary["faults"] = watch.summary()
         summary["access_control"] = net.access is not None
         summary["hosts"] = {h.name: h.listen for h in net.local}
@@ -1011,4 +1108,8 @@ def print_summary(summary: dict[str, Any], as_json: bool) -> None:
         print(f"  faults: {faults['restarts']} restarts ({faults['frozen_restarts']} frozen), "
               f"{faults['router_restarts']} router restarts, {len(faults['router_gaps'])} router gaps, "
               f"recovery median {rec['median']} s max {rec['max']} s of game time")
+    cpu = summary.get("cpu") or {}
+    if cpu.get("per_agent_cycle_ms"):
+        print(f"  cpu: {cpu['per_agent_cycle_ms']['mean']:.2f} ms per agent and cycle (max "
+              f"{cpu['per_agent_cycle_ms']['max']:.2f}), {cpu['total_cores']:.2f} cores busy on average")
     print(f"  summary: {summary['run_dir']}/summary.json")
