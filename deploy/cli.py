@@ -347,6 +347,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:
+        from deploy.game import GameStartError
+
+        if isinstance(exc, GameStartError):
+            print(f"apollo3d: {exc}", file=sys.stderr)
+            return 1
+        raise
 
 
 if __name__ == "__main__":

@@ -933,6 +933,9 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
     """Play the game the plan describes (running ``during`` alongside); returns (and writes) the summary."""
     import zenoh
 
+    if plan.server_url:
+        # Someone else's server: fail in seconds with what to do, not after the start timeout.
+        probe_server(plan.server_url)
     run_dir = Path(plan.run_dir or f"runs/{time.strftime('%Y%m%d-%H%M%S')}-seed{plan.seed}")
     run_dir.mkdir(parents=True, exist_ok=True)
     # First, as it may refuse the plan (a trace file it cannot write) before anything starts.
@@ -1056,15 +1059,39 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
     return summary
 
 
+class GameStartError(RuntimeError):
+    """The game could not start (a server that does not answer, a service that never came up); the
+    message says what to do. The command line prints it without a traceback."""
+
+
+def probe_server(url: str, timeout_s: float = 5.0) -> None:
+    """Connect once to the server at ``url`` (``simspark://host:port``, ``mujoco://host:port``), retrying
+    for ``timeout_s``; :class:`GameStartError` naming what to do when nothing answers."""
+    scheme, host, port = parse_server_url(url)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with socket.create_connection((host, port), timeout=min(2.0, timeout_s)):
+                return
+        except OSError as exc:
+            if time.monotonic() >= deadline:
+                start = {"simspark": "rcssserver3d (or apollo3d server)", "mujoco": "python -m rcsssmj"}.get(scheme, "it")
+                raise GameStartError(
+                    f"no server answers at {url} ({exc.strerror or exc}); start {start} there first, "
+                    "or check the host and the agent port"
+                ) from None
+            time.sleep(0.2)
+
+
 async def _wait_alive(mon: GameMonitor, sup: Supervisor, spec: ProcessSpec, stop: asyncio.Event, timeout_s: float) -> None:
     """Wait for ``spec``'s liveliness tokens (a gate: the processes after it need it up)."""
     deadline = time.monotonic() + timeout_s
     while not stop.is_set() and not all(k in mon.alive for k in spec.alive_keys):
         if time.monotonic() > deadline:
-            raise RuntimeError(f"{spec.name} did not come up within {timeout_s:.0f} s (see its log)")
+            raise GameStartError(f"{spec.name} did not come up within {timeout_s:.0f} s (see {sup.run_dir}/logs/{spec.name}.log)")
         for name, child in sup.children.items():
             if child.spec.restart is False and child.exits:
-                raise RuntimeError(f"{name} exited with {child.exits[-1]} at start (see {sup.run_dir}/logs/{name}.log)")
+                raise GameStartError(f"{name} exited with {child.exits[-1]} at start (see {sup.run_dir}/logs/{name}.log)")
         await asyncio.sleep(0.05)
 
 
