@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from services.localizer import refine_kernel
 from services.localizer.observation import build_frame
 from services.localizer.refine import PoseTrack, RefineSettings
 from services.localizer.synthetic import simulate_vision
@@ -178,3 +179,33 @@ def test_bad_fading_settings_are_refused():
     with pytest.raises(ValueError, match="fade_max"):
         RefineSettings(fade_max=0.5)
     assert RefineSettings(fade_gate=math.inf).fade_gate == math.inf  # fading off
+
+
+@pytest.mark.skipif(not refine_kernel.available, reason="numba is not installed (the fast extra)")
+@pytest.mark.parametrize("calibration", [False, True])
+@pytest.mark.parametrize("settings", [SETTINGS, STILL], ids=["fading", "still"])
+def test_the_compiled_refinement_gives_the_numpy_results(monkeypatch, calibration, settings):
+    """The numba kernel and the numpy path: the same states, covariances, counts and iterations."""
+    rng = np.random.default_rng(11)
+    for k in range(12):
+        truth = (rng.uniform(-12, 12), rng.uniform(-8, 8), rng.uniform(-math.pi, math.pi))
+        pan = rng.uniform(-1.0, 1.0)
+        vision = simulate_vision(FIELD, truth, rng, pan=pan, calibration=rng.uniform(-0.005, 0.005, 3))
+        frame = _frame(vision, pan=pan)
+        # off by centimetres, and every third one by a push the fading has to find
+        off = rng.normal(0.0, [0.05, 0.05, 0.02, 0.01]) + ((0.4, -0.3, 0.0, 0.0) if k % 3 == 2 else 0.0)
+        mean = np.append(np.asarray(truth) + off[:3], off[3])
+        sd = [0.05, 0.05, 0.02, 0.02]
+        if calibration:
+            mean, sd = np.append(mean, (0.001, -0.002)), sd + [0.003, 0.003]
+        results = []
+        for kernel in (refine_kernel.solve, None):
+            monkeypatch.setattr(refine_kernel, "solve", kernel)
+            track = PoseTrack(mean, np.diag(np.square(sd)))
+            results.append((track.update(frame, FIELD, settings), track.mean, track.cov))
+        (ra, ma, ca), (rb, mb, cb) = results
+        assert (ra.n_observations, ra.iterations) == (rb.n_observations, rb.iterations)
+        assert ra.inlier_fraction == pytest.approx(rb.inlier_fraction, abs=1e-12)
+        assert ra.chi2 == pytest.approx(rb.chi2, rel=1e-9, abs=1e-9)
+        np.testing.assert_allclose(ma, mb, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(ca, cb, rtol=1e-8, atol=1e-14)

@@ -42,12 +42,14 @@ from hypothesis to hypothesis).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from shared.field import FieldModel
+from services.localizer import refine_kernel
 from services.localizer.observation import FrameObservations, point_segment_distance
 
 __all__ = ["RefineSettings", "RefineResult", "PoseTrack"]
@@ -97,6 +99,10 @@ class RefineResult:
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+#: no lines of sight: the kernel's calibration input for a track without the offset
+_NO_SIGHT = np.zeros((0, 3, 3))
 
 
 def _huber_weights(m: np.ndarray, k: float) -> np.ndarray:
@@ -280,12 +286,14 @@ class PoseTrack:
         and once more after the first step, then kept.
         """
         prior_mean = self.mean.copy()
-        prior_info = np.linalg.inv(self.cov)
         lm_cov = frame.landmark_cov_without_calibration if self.estimates_calibration else frame.landmark_cov
-        lm_chol_inv = np.linalg.inv(np.linalg.cholesky(lm_cov)) if frame.n_landmarks else None
         segments = field_team.lines_array
-        if math.isfinite(settings.fade_gate) and self._fade(frame, field_team, settings):
-            prior_info = np.linalg.inv(self.cov)
+        if math.isfinite(settings.fade_gate):
+            self._fade(frame, field_team, settings)
+        if refine_kernel.solve is not None:
+            return self._update_compiled(frame, lm_cov, segments, settings)
+        prior_info = np.linalg.inv(self.cov)
+        lm_chol_inv = np.linalg.inv(np.linalg.cholesky(lm_cov)) if frame.n_landmarks else None
         lm_terms = line_terms = None
         if frame.n_landmarks:
             lm_terms = self._landmark_terms(prior_mean, frame, lm_chol_inv)[:2]
@@ -322,6 +330,25 @@ class PoseTrack:
         n_obs, n_in, chi2 = stats
         return RefineResult(n_obs, n_in / n_obs if n_obs else 0.0, chi2, iterations)
 
+    def _update_compiled(self, frame: FrameObservations, lm_cov: np.ndarray, segments: np.ndarray,
+                         settings: RefineSettings) -> RefineResult:
+        """:meth:`update` after the fading, by the compiled kernel (:mod:`~services.localizer.refine_kernel`)."""
+        c = np.ascontiguousarray
+        line_cov = frame.line_cov_without_calibration if self.estimates_calibration else frame.line_cov
+        sight_perp = frame.landmark_sight_perp if self.estimates_calibration else _NO_SIGHT
+        if len(sight_perp) != frame.n_landmarks:
+            sight_perp = np.zeros((frame.n_landmarks, 3, 3))
+        mean, cov, n_obs, n_in, chi2, iterations = refine_kernel.solve(
+            c(self.mean, dtype=float), c(self.cov, dtype=float),
+            c(frame.landmark_field, dtype=float).reshape(-1, 3), c(frame.landmark_body, dtype=float).reshape(-1, 3),
+            c(lm_cov, dtype=float).reshape(-1, 3, 3), c(sight_perp, dtype=float),
+            c(frame.line_body, dtype=float).reshape(-1, 3), c(line_cov, dtype=float).reshape(-1, 3, 3),
+            c(segments, dtype=float), settings.max_iterations, settings.step_tolerance, settings.huber_k,
+            settings.landmark_gate, settings.line_gate, settings.line_max_distance,
+        )
+        self.mean, self.cov = mean, cov
+        return RefineResult(n_obs, n_in / n_obs if n_obs else 0.0, chi2, iterations)
+
     def _fade(self, frame: FrameObservations, field_team: FieldModel, settings: RefineSettings) -> bool:
         """Widen the prior's pose block when the frame alone puts the body far from it; whether it did.
 
@@ -338,7 +365,7 @@ class PoseTrack:
         scale = np.ones(len(self.mean))
         scale[:3] = math.sqrt(settings.fade_max)
         alone = PoseTrack(self.mean, self.cov * np.outer(scale, scale))
-        result = alone.update(frame, field_team, replace(settings, fade_gate=math.inf))
+        result = alone.update(frame, field_team, _without_fading(settings))
         if result.n_observations < 3:
             return False
         d = alone.mean[:3] - self.mean[:3]
@@ -398,6 +425,12 @@ class PoseTrack:
             hessian += wj.T @ j
             gradient += wj.T @ (rows_r[0] if len(rows_r) == 1 else np.concatenate(rows_r))
         return hessian, gradient, (n_obs, n_in, chi2)
+
+
+@functools.lru_cache(maxsize=8)
+def _without_fading(settings: RefineSettings) -> RefineSettings:
+    """``settings`` with fading off (the frame solved alone), made once per settings."""
+    return replace(settings, fade_gate=math.inf)
 
 
 def _innovation_mahalanobis(r: np.ndarray, jw: np.ndarray, cov: np.ndarray) -> np.ndarray:

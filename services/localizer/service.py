@@ -25,6 +25,7 @@ from shared.schemas import Action, Percept, Pose
 from shared.estimate_log import EstimateBatcher
 from shared.service import Service
 
+from services.localizer import refine_kernel
 from services.localizer.observation import field_geometry
 from services.localizer.particle_filter import Localizer, LocalizerParams
 
@@ -100,15 +101,17 @@ class LocalizerService(Service):
         batch = EstimateBatcher("pose")
         self.subscribe(keys.action(s.team, s.unum), Action, self._on_action)
         percepts = self.subscribe(keys.percept(s.team, s.unum), Percept, maxsize=64)
-        # Build the line distance map (0.5-2.5 s here) before the first percept, in a thread,
-        # so the first cycles are not answered late. Meanwhile ask for the agent's last pose:
+        # Build the line distance map (0.5-2.5 s here) and load the compiled refinement before the
+        # first percept, in threads, so the first cycles are not answered late. Meanwhile ask for the agent's last pose:
         # after a restart of this localizer alone, the coordinator still has it.
         ask = (
             self.ask(keys.pose_last(s.team, s.unum), Pose, s.warm_start_timeout_s)
             if s.warm_start_timeout_s > 0
             else asyncio.sleep(0, None)
         )
-        self._warm_pose, _ = await asyncio.gather(ask, asyncio.to_thread(field_geometry, self.field))
+        self._warm_pose, _, _ = await asyncio.gather(
+            ask, asyncio.to_thread(field_geometry, self.field), asyncio.to_thread(refine_kernel.warm_up)
+        )
         while True:
             percept = await percepts.get()
             if self._warm_pose is not None:
