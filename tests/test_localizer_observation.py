@@ -160,6 +160,18 @@ def test_missing_line_length_is_zero_at_the_truth_and_positive_elsewhere():
     assert lengths[1] > 1.0
 
 
+def test_missing_line_length_of_a_few_poses_equals_that_of_many():
+    """The range-by-range marking (a few poses) and the one-comparison path (many) count the same samples."""
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        truth = np.array([rng.uniform(-12, 12), rng.uniform(-8, 8), rng.uniform(-math.pi, math.pi)])
+        frame = _frame(tuple(truth), rng, pan=rng.uniform(-1.5, 1.5))
+        poses = truth + rng.normal(0.0, [0.5, 0.5, 0.2], (9, 3))
+        together = missing_line_length(poses, frame, GEOMETRY)
+        one_by_one = np.concatenate([missing_line_length(p[None, :], frame, GEOMETRY) for p in poses])
+        np.testing.assert_array_equal(together, one_by_one)
+
+
 def test_camera_height_offset_from_the_elevations():
     """A body 3 cm lower than the model: the pose-free estimate finds it to a few millimetres."""
     rng = np.random.default_rng(4)

@@ -52,6 +52,7 @@ goal line once the agent has been moved from one to the other.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, replace
 from functools import cached_property, lru_cache
@@ -415,6 +416,9 @@ class FieldGeometry:
         self.line_samples = np.concatenate(samples)
         self.sample_segment = np.concatenate(seg_ids)
         self.sample_t = np.concatenate(ts)
+        #: the samples of segment j are ``sample_start[j]:sample_start[j + 1]``, ``sample_t`` ascending
+        self.sample_start = np.concatenate(([0], np.cumsum([len(t) for t in ts]))).tolist()
+        self.sample_t_lists = [t.tolist() for t in ts]
         d = self.segments[:, 2:] - self.segments[:, :2]
         self.segment_length = np.hypot(d[:, 0], d[:, 1])
         #: length of painted line each sample stands for (m)
@@ -501,14 +505,41 @@ def missing_line_length(
     grow = (tolerance + tolerance_per_m * rng) / length[..., None]
     lo = np.min(t - grow, axis=-1)
     hi = np.max(t + grow, axis=-1)
-    ts = geometry.sample_t[None, :, None]
-    covered = (
-        (match[:, None, :] == geometry.sample_segment[None, :, None])
-        & matched[:, None, :]
-        & (lo[:, None, :] <= ts)
-        & (ts <= hi[:, None, :])
-    ).any(axis=-1)  # (n, M)
+    if len(poses) <= _FEW_POSES:
+        covered = _covered_by_ranges(geometry, match, matched, lo, hi)
+    else:
+        ts = geometry.sample_t[None, :, None]
+        covered = (
+            (match[:, None, :] == geometry.sample_segment[None, :, None])
+            & matched[:, None, :]
+            & (lo[:, None, :] <= ts)
+            & (ts <= hi[:, None, :])
+        ).any(axis=-1)  # (n, M)
     return np.count_nonzero(expected & ~covered, axis=1) * geometry.sample_length
+
+
+#: up to this many poses the covered samples are marked range by range (a refined hypothesis or
+#: a few), beyond it with one (poses, samples, seen lines) comparison
+_FEW_POSES = 4
+
+
+def _covered_by_ranges(geometry: FieldGeometry, match: np.ndarray, matched: np.ndarray, lo: np.ndarray,
+                       hi: np.ndarray) -> np.ndarray:
+    """(n, M): the samples within [lo, hi] of the segment each seen line matched, for each pose.
+
+    The same test as the (n, M, L) comparison: a segment's samples are
+    contiguous with ascending ``t``, so its covered ones are the range
+    ``bisect_left(t, lo):bisect_right(t, hi)``.
+    """
+    covered = np.zeros((len(match), len(geometry.sample_t)), dtype=bool)
+    start, t_lists = geometry.sample_start, geometry.sample_t_lists
+    for i, (segs, ok, los, his) in enumerate(zip(match.tolist(), matched.tolist(), lo.tolist(), hi.tolist())):
+        row = covered[i]
+        for j, good, a, b in zip(segs, ok, los, his):
+            if good:
+                ts = t_lists[j]
+                row[start[j] + bisect.bisect_left(ts, a) : start[j] + bisect.bisect_right(ts, b)] = True
+    return covered
 
 
 # --- likelihoods over particles ------------------------------------------------------
