@@ -25,6 +25,8 @@ between both sides of the meeting instead of converging to it.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 __all__ = ["BALL_DECAY_PER_S", "rolled", "meeting_times", "meeting_points"]
@@ -41,6 +43,23 @@ def rolled(ball: np.ndarray, velocity: np.ndarray, t: np.ndarray | float, decay_
     return np.asarray(ball, dtype=float) + np.multiply.outer(f, np.asarray(velocity, dtype=float))
 
 
+@functools.lru_cache(maxsize=16)
+def _time_grid(max_s: float, step_s: float, decay_per_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The meeting search's times (s) and how far along its roll the ball is at each (:func:`rolled`'s factor).
+
+    The same for every call with these parameters (read-only arrays).
+    """
+    if not decay_per_s > 0.0:
+        raise ValueError(f"the ball's speed decay must be > 0 /s, got {decay_per_s}")
+    steps = int(np.ceil(max_s / step_s - 1e-9))
+    t = np.linspace(0.0, steps * step_s, steps + 1) if steps else np.zeros(1)
+    t = np.minimum(t, max_s)
+    f = -np.expm1(-decay_per_s * t) / decay_per_s
+    t.flags.writeable = False
+    f.flags.writeable = False
+    return t, f
+
+
 def meeting_times(
     xy: np.ndarray, ball: np.ndarray, velocity: np.ndarray, walk_speed_mps: float, decay_per_s: float,
     max_s: float = 4.0, step_s: float = 0.05,
@@ -54,10 +73,8 @@ def meeting_times(
     if not (max_s >= 0.0 and step_s > 0.0):
         raise ValueError(f"need max_s >= 0 s and step_s > 0 s, got {max_s}, {step_s}")
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-    steps = int(np.ceil(max_s / step_s - 1e-9))
-    t = np.linspace(0.0, steps * step_s, steps + 1) if steps else np.zeros(1)
-    t = np.minimum(t, max_s)
-    path = rolled(ball, velocity, t, decay_per_s)  # (m, 2)
+    t, f = _time_grid(max_s, step_s, decay_per_s)
+    path = np.asarray(ball, dtype=float) + np.multiply.outer(f, np.asarray(velocity, dtype=float))  # (m, 2)
     gap = walk_speed_mps * t[None, :] - np.hypot(path[None, :, 0] - xy[:, None, 0], path[None, :, 1] - xy[:, None, 1])
     reached = gap >= 0.0
     first = np.where(reached.any(axis=1), reached.argmax(axis=1), len(t) - 1)

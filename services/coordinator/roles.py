@@ -350,5 +350,10 @@ def plan_roles(
     """
     proposal = assign_slots(positions, formation, hero)
     team_roles = consensus(vectors or {}, proposal.roles, hero)
+    if team_roles == proposal.roles:
+        # The team agrees with the proposal (most cycles): the proposal keeps every player's code and
+        # has the least bottleneck, then the least total, of all assignments, so it is also the best of
+        # those that keep every code, which is what the assignment with these preferences solves for.
+        return RolePlan(proposal, team_roles, proposal)
     assignment = assign_slots(positions, formation, hero, preferred=team_roles)
     return RolePlan(proposal, team_roles, assignment)
