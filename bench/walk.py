@@ -14,7 +14,7 @@ motion succeed:
   robot's own heading frame, mean over the runs;
 * ``turn``: the top turn rate; ``turn_dps`` over the same window;
 * ``random_commands``: a new command every 1-3 s, uniform within the
-  profile (the walk scales combined commands into its ellipsoid) for
+  profile (the walk scales combined commands into its bound, :meth:`Walk.scaled`) for
   ``--random-s`` (20 s); ``tracking_error_mps``: the mean over runs of the
   RMS difference between the command and the walked velocity (1 s windows,
   the command lagged by the walk's acceleration limits excluded: windows
@@ -171,7 +171,7 @@ async def constant(b: Bench, rng, cmd, seconds: float, runs: int) -> dict:
 
 
 def random_schedule(rng: np.random.Generator, seconds: float, profile: dict):
-    """A new command every 1-3 s, uniform within the profile's box (the walk scales it into its ellipsoid)."""
+    """A new command every 1-3 s, uniform within the profile's box (the walk scales it into its bound)."""
     times, cmds, t = [], [], 0.0
     while t < seconds:
         times.append(t)
@@ -188,16 +188,6 @@ def random_schedule(rng: np.random.Generator, seconds: float, profile: dict):
     return f
 
 
-def _scaled(cmd, profile: dict) -> tuple[float, float, float]:
-    """The command as the walk executes it: clamped to the box, then scaled into the ellipsoid."""
-    vx = min(max(cmd[0], profile["vx_min"]), profile["vx_max"])
-    vy = min(max(cmd[1], -profile["vy_max"]), profile["vy_max"])
-    w = min(max(cmd[2], -profile["omega_max"]), profile["omega_max"])
-    r2 = (vx / (profile["vx_max"] if vx >= 0 else -profile["vx_min"])) ** 2 + (vy / profile["vy_max"]) ** 2 + (w / profile["omega_max"]) ** 2
-    k = 1.0 / math.sqrt(r2) if r2 > 1.0 else 1.0
-    return vx * k, vy * k, w * k
-
-
 async def random_commands(b: Bench, rng, seconds: float, runs: int, profile: dict) -> dict:
     falls, errors = 0, []
     for _ in range(runs):
@@ -211,7 +201,7 @@ async def random_commands(b: Bench, rng, seconds: float, runs: int, profile: dic
             if np.any((changes > t0 - 1.0) & (changes <= t0 + 1.0)) and t0 > 0.0:
                 continue
             v = _body_velocity(rows, t0, t0 + 1.0)
-            c = _scaled(sched(t0 + 0.5), profile)
+            c = b.motion.walk.scaled(*sched(t0 + 0.5))
             sq.append((v[0] - c[0]) ** 2 + (v[1] - c[1]) ** 2)
         if sq:
             errors.append(math.sqrt(float(np.mean(sq))))

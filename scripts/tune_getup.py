@@ -29,6 +29,7 @@ import argparse
 import copy
 import datetime as dt
 import json
+import math
 import subprocess
 import sys
 import time
@@ -39,7 +40,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from services.motion.getup import GetUp, GetUpParams, roll_trial, standing_height, trial  # noqa: E402
+from services.motion.getup import BALANCE_KEYS, GetUp, GetUpParams, roll_trial, standing_height, trial  # noqa: E402
 from services.motion.offline import OfflineT1  # noqa: E402
 from services.motion.walk import Walk  # noqa: E402
 
@@ -48,29 +49,93 @@ TIME_UNIT = 0.3
 MIN_S = 0.1
 
 
+#: units and boxes of the searched numbers that are not joint angles nor durations
+OTHER_UNITS = {"b": (1.0, 0.0, 1.0), "hp": (1.0, -3.0, 3.0), "ap": (1.0, -3.0, 3.0),
+               "hp_rate": (0.05, -0.5, 0.5), "ap_rate": (0.05, -0.5, 0.5)}
+
+
+#: the first keyframes of the motion that are not searched (``--fixed``)
+FIXED = [0]
+
+
 def slots(params: GetUpParams, side: str) -> list[tuple[int, str]]:
-    """(keyframe index, key) of every searched number."""
+    """(keyframe index, key) of every searched number; index -1: a balance gain (searched from the front only)."""
     frames = params.frames[side]
-    out = [(i, k) for i, f in enumerate(frames[:-1]) for k in sorted(f)]
+    out = [(-1, k) for k in BALANCE_KEYS] if side == "front" else []
+    out += [(i, k) for i, f in enumerate(frames[:-1]) if i >= FIXED[0] for k in sorted(f)]
     # the front's last keyframe is the walk's stance: only its duration is searched
     out += [(len(frames) - 1, k) for k in sorted(frames[-1]) if side == "back" or k == "s"]
     return out
 
 
+def _unit(i: int, k: str) -> float:
+    if i < 0 or k == "b":
+        return OTHER_UNITS[k][0]
+    return TIME_UNIT if k == "s" else ANGLE_UNIT
+
+
+def _value(params: GetUpParams, side: str, i: int, k: str) -> float:
+    return params.balance[k] if i < 0 else params.frames[side][i][k]
+
+
 def to_x(params: GetUpParams, side: str) -> np.ndarray:
-    frames = params.frames[side]
-    return np.array([frames[i][k] / (TIME_UNIT if k == "s" else ANGLE_UNIT) for i, k in slots(params, side)])
+    return np.array([_value(params, side, i, k) / _unit(i, k) for i, k in slots(params, side)])
+
+
+def bounds(params: GetUpParams, side: str, lower_deg: dict, upper_deg: dict) -> list[list[float]]:
+    """CMA-ES's box, in the search's units: each joint's range (the left side's; a mirrored right
+    joint's range mirrored), each duration 0.1-1.5 s. Outside a joint's range the target would be
+    clipped, and a search drifts where its cost does not change."""
+    lo, hi = [], []
+    for i, k in slots(params, side):
+        if i < 0 or k == "b":
+            unit, a, b = OTHER_UNITS[k]
+            lo.append(a / unit)
+            hi.append(b / unit)
+        elif k == "s":
+            lo.append(MIN_S / TIME_UNIT)
+            hi.append(1.5 / TIME_UNIT)
+        else:
+            lo.append(lower_deg[k] / ANGLE_UNIT)
+            hi.append(upper_deg[k] / ANGLE_UNIT)
+    return [lo, hi]
+
+
+def joint_ranges(walk) -> tuple[dict, dict]:
+    """Per keyframe joint name (``sp``, ``l_hr``, ``waist``, ...): its range in degrees as the keyframe
+    file writes it (a right-side ``r_`` joint in its own sign; a symmetric one the left side's)."""
+    from services.motion.getup import SINGLE_JOINTS, SYMMETRIC_JOINTS
+
+    lo_deg, hi_deg = walk.t1.limits_deg()
+    index = {a: i for i, a in enumerate(walk.t1.actuators)}
+    lower, upper = {}, {}
+    for name, (left, right, sign) in SYMMETRIC_JOINTS.items():
+        lower[name] = lower["l_" + name] = lo_deg[index[left]]
+        upper[name] = upper["l_" + name] = hi_deg[index[left]]
+        a, b = sorted((sign * lo_deg[index[right]], sign * hi_deg[index[right]]))
+        lower["r_" + name], upper["r_" + name] = a, b
+        # a symmetric value must fit both sides
+        lower[name], upper[name] = max(lower[name], a), min(upper[name], b)
+    for name, act in SINGLE_JOINTS.items():
+        lower[name], upper[name] = lo_deg[index[act]], hi_deg[index[act]]
+    return lower, upper
 
 
 def to_params(base: GetUpParams, side: str, x: np.ndarray) -> GetUpParams:
     data = copy.deepcopy(base.to_dict())
     for (i, k), v in zip(slots(base, side), x):
-        data["frames"][side][i][k] = round(max(MIN_S, v * TIME_UNIT), 3) if k == "s" else round(float(v * ANGLE_UNIT), 2)
+        if i < 0:
+            data.setdefault("balance", {})[k] = round(float(v * _unit(i, k)), 4)
+        elif k == "s":
+            data["frames"][side][i][k] = round(max(MIN_S, v * TIME_UNIT), 3)
+        else:
+            data["frames"][side][i][k] = round(float(v * _unit(i, k)), 3 if k == "b" else 2)
     return GetUpParams(data)
 
 
 def cost(params: GetUpParams, side: str, sim, walk, stance, seeds) -> tuple[float, dict]:
-    getup = GetUp(sim.actuators, stance, params, limits_deg=walk.t1.limits_deg())
+    getup = GetUp(sim.actuators, stance, params, limits_deg=walk.t1.limits_deg(),
+                  pitch_ref_deg=math.degrees(walk.p.torso_pitch))
     stand_z = standing_height(sim, walk)
     total, ok, secs = 0.0, 0, []
     for seed in seeds:
@@ -100,6 +165,7 @@ def main(argv=None) -> int:
     ap.add_argument("--popsize", type=int, default=12)
     ap.add_argument("--sigma", type=float, default=0.3)
     ap.add_argument("--trials", type=int, default=4, help="lying poses per candidate")
+    ap.add_argument("--fixed", type=int, default=0, help="the first N keyframes stay as the start file has them")
     ap.add_argument("--start", default=str(ROOT / "services/motion/params/t1_getup.json"))
     ap.add_argument("--out", default=str(ROOT / "services/motion/params/t1_getup.json"))
     args = ap.parse_args(argv)
@@ -108,15 +174,19 @@ def main(argv=None) -> int:
     except ImportError:
         print("scripts/tune_getup.py needs cma: pip install -e '.[mujoco,tune]'", file=sys.stderr)
         return 2
+    FIXED[0] = args.fixed
     start = json.loads(Path(args.start).read_text())
     base = GetUpParams(start.get("params", start))
     sim, walk = OfflineT1(), Walk()
     stance = walk.stance_deg()
     seeds = [1000 * args.seed + i for i in range(args.trials)]
-    x0 = to_x(base, args.side)
+    box = bounds(base, args.side, *joint_ranges(walk))
+    x0 = np.clip(to_x(base, args.side), box[0], box[1])
+    base = to_params(base, args.side, x0)
     best = (cost(base, args.side, sim, walk, stance, seeds), x0)
     print(f"start: cost {best[0][0]:.3f} {best[0][1]}", flush=True)
-    es = cma.CMAEvolutionStrategy(x0, args.sigma, {"seed": args.seed + 1, "popsize": args.popsize, "verbose": -9})
+    es = cma.CMAEvolutionStrategy(x0, args.sigma, {"seed": args.seed + 1, "popsize": args.popsize, "verbose": -9,
+                                                   "bounds": box})
     t0 = time.time()
     for gen in range(args.generations):
         xs = es.ask()

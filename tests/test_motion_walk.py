@@ -94,11 +94,14 @@ def test_walk_output_is_server_units():
     assert 10.0 < out[walk.t1.index("lle4"), 0] < 120.0
 
 
-def test_a_combined_command_is_scaled_into_the_ellipsoid():
+def test_a_combined_command_is_scaled_into_the_diamond():
     walk = Walk(WalkParams(vx_max=0.6, vx_min=-0.4, vy_max=0.3, omega_max=1.0))
     walk.command(5.0, 5.0, 5.0)
     vx, vy, w = walk.target
-    assert (vx / 0.6) ** 2 + (vy / 0.3) ** 2 + (w / 1.0) ** 2 == pytest.approx(1.0)
+    assert vx / 0.6 + vy / 0.3 + w / 1.0 == pytest.approx(1.0)
+    assert walk.scaled(-0.4, -0.3, 0.0) == pytest.approx((-0.2, -0.15, 0.0))  # backward by vx_min
+    walk.command(0.6, 0.0, 0.0)  # one axis at its limit: unchanged
+    assert walk.target == [0.6, 0.0, 0.0]
     assert vx > 0 and vy > 0 and w > 0
     walk.command(-0.2, 0.0, 0.0)  # inside: unchanged
     assert walk.target == [-0.2, 0.0, 0.0]

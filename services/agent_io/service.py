@@ -281,12 +281,17 @@ class AgentIOService(Service):
             # and in sync mode exactly one message per perception, even an unparsable one
             # (which repeats the last posture).
             if motion is not None and percept is not None:
-                posture = motion.step(percept, action.walk if action is not None else None, self._head_target)
+                posture = motion.step(
+                    percept, action.walk if action is not None else None, self._head_target,
+                    kick=action.kick if action is not None else None,
+                    kick_foot=getattr(action, "kick_foot", None) if action is not None else None,
+                )
                 self.gauges["motion_ms"] = 1e3 * motion.last_cpu_s
                 self.gauges["motion_falls"] = float(motion.falls)
                 self.gauges["motion_getups"] = float(motion.getups)
                 self.gauges["motion_getups_done"] = float(motion.getups_done)
-                self.gauges["motion_fallen"] = 0.0 if motion.state == "walk" else 1.0
+                self.gauges["motion_fallen"] = 1.0 if motion.state in ("fallen", "getup") else 0.0
+                self.gauges["motion_kicks"] = float(motion.kicks)
             elif motion is None:
                 posture = mujoco_effectors.standing_command(T1, *self._head_target)
             parts = [posture]
@@ -294,7 +299,8 @@ class AgentIOService(Service):
                 unavailable = unavailable_parts(action)
                 if motion is not None:
                     # the motion core gets a fallen robot up by itself: get_up is always served
-                    unavailable = [part for part in unavailable if part not in ("walk", "get_up")]
+                    served = ("walk", "get_up") if motion.kick is None else ("walk", "get_up", "kick")
+                    unavailable = [part for part in unavailable if part not in served]
                     if action.walk is not None and any(abs(v) > 1e-9 for v in action.walk):
                         self.count("walks")
                 self._report_unavailable(unavailable)

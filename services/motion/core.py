@@ -77,7 +77,19 @@ class MotionCore:
         self.last_cpu_s = 0.0
         from services.motion.getup import GetUp, load_getup
 
-        self.getup = GetUp(names, self.walk.stance_deg(), load_getup(), limits_deg=self.walk.t1.limits_deg())
+        self.getup = GetUp(names, self.walk.stance_deg(), load_getup(), limits_deg=self.walk.t1.limits_deg(),
+                           pitch_ref_deg=math.degrees(self.walk.p.torso_pitch))
+        #: the kick, or None with ``kick_error`` saying why there is none
+        self.kick = None
+        self.kick_error = ""
+        try:
+            from services.motion.kick import Kick, load_kick
+
+            self.kick = Kick(self.walk, load_kick())
+        except (FileNotFoundError, ValueError, KeyError) as exc:
+            self.kick_error = f"no kick: {exc}"
+        #: kicks played (started)
+        self.kicks = 0
         self.attitude = AttitudeFilter()
         #: falls seen (upright -> lying), get-ups started, get-ups that ended upright
         self.falls = 0
@@ -89,9 +101,12 @@ class MotionCore:
 
     @property
     def state(self) -> str:
-        """``walk``, ``getup`` (playing a get-up) or ``fallen`` (lying, waiting to come to rest)."""
+        """``walk``, ``kick`` (playing a kick), ``getup`` (playing a get-up) or ``fallen`` (lying, waiting to
+        come to rest)."""
         if self.getup.active:
             return "getup"
+        if self.kick is not None and self.kick.active:
+            return "kick"
         return "walk" if self._upright else "fallen"
 
     def profile(self) -> dict:
@@ -107,6 +122,8 @@ class MotionCore:
         self._beamed = beamed
         if beamed:
             self.getup.side = None
+            if self.kick is not None:
+                self.kick.side = None
             self.attitude.reset()
             self._upright = True
             self._still_s = 0.0
@@ -116,8 +133,15 @@ class MotionCore:
         percept: Percept,
         walk: tuple[float, float, float] | None,
         head: tuple[float, float],
+        kick: tuple[float, float] | None = None,
+        kick_foot: str | None = None,
     ) -> str:
-        """This cycle's joint commands (every actuator) for the ``walk`` command and the ``head`` target."""
+        """This cycle's joint commands (every actuator) for the ``walk`` command and the ``head`` target.
+
+        ``kick`` (speed m/s, direction rad from the heading, counter-clockwise) asks for a kick with the
+        ``kick_foot`` leg ("left" default, "right"): the walk stops, and once it stands the kick plays to
+        its end whatever the next actions ask; the walk then goes on from the joints measured. A kick
+        asked while the robot lies, gets up or kicks is ignored."""
         t0 = time.thread_time()
         w = self.walk
         joints = percept.joints_rad
@@ -127,6 +151,8 @@ class MotionCore:
         gyro = percept.gyro_dps
         self.attitude.update(percept.server_time_s, gyro, percept.acc_mps2)
         cmd = self._getup_step(q, gyro)
+        if cmd is None:
+            cmd = self._kick_step(q, gyro, kick, kick_foot)
         if cmd is not None:
             text, _ = encode(self._names, cmd)
             self.last_cpu_s = time.thread_time() - t0
@@ -134,7 +160,7 @@ class MotionCore:
         if self._restart:
             w.reset(np.zeros_like(q) if self._beamed else q)
             self._restart = self._beamed = False
-        vx, vy, omega = walk if walk is not None and self._upright else (0.0, 0.0, 0.0)
+        vx, vy, omega = walk if walk is not None and self._upright and kick is None else (0.0, 0.0, 0.0)
         w.command(vx, vy, omega)
         cmd = w.step(np.radians(np.asarray(gyro, dtype=float)), np.asarray(percept.acc_mps2, dtype=float))
         r = self.robot
@@ -153,7 +179,7 @@ class MotionCore:
 
         gu = self.getup
         if gu.active:
-            cmd = gu.step()
+            cmd = gu.step(gyro_dps, self.attitude.up)
             if not gu.active:
                 # the last keyframe is the walk's stance: the walk goes on from what is measured next
                 self._restart = True
@@ -178,4 +204,20 @@ class MotionCore:
             return None
         self.getups += 1
         gu.start(side, q_deg)
-        return gu.step()
+        return gu.step(gyro_dps, self.attitude.up)
+
+    def _kick_step(self, q_deg: np.ndarray, gyro_dps, kick, kick_foot) -> np.ndarray | None:
+        """The kick's command this cycle, or None when the walk drives the joints (stopping first for a kick)."""
+        k = self.kick
+        if k is None:
+            return None
+        if k.active:
+            cmd = k.step(np.radians(np.asarray(gyro_dps, dtype=float)))
+            if not k.active:
+                self._restart = True  # the last keyframe is the stance: the walk goes on from there
+            return cmd
+        if kick is None or not self._upright or self._restart or not self.walk.standing:
+            return None
+        self.kicks += 1
+        k.start(kick_foot if kick_foot in ("left", "right") else "left", float(kick[0]), q_deg)
+        return k.step(np.radians(np.asarray(gyro_dps, dtype=float)))

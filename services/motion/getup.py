@@ -62,6 +62,9 @@ SYMMETRIC_JOINTS = {
     "ap": ("lle5", "rle5", 1.0),
     "ar": ("lle6", "rle6", -1.0),
 }
+#: the balance feedback's gains: hip and ankle pitch (deg) per deg of torso pitch error and per deg/s of
+#: pitch rate
+BALANCE_KEYS = ("hp", "ap", "hp_rate", "ap_rate")
 #: joints with one actuator
 SINGLE_JOINTS = {"waist": "te1", "head": "he2", "pan": "he1"}
 
@@ -84,7 +87,7 @@ def keyframe_vector(actuators, frame: dict, base: np.ndarray) -> np.ndarray:
     q = base.copy()
     index = {a: i for i, a in enumerate(actuators)}
     for name, value in frame.items():
-        if name == "s":
+        if name in ("s", "b"):
             continue
         side = None
         if name[:2] in ("l_", "r_"):
@@ -111,6 +114,7 @@ class GetUpParams:
             self.kp = float(data.get("kp", 250.0))
             self.kd = float(data.get("kd", 4.0))
             self.settle_s = float(data.get("settle_s", 0.3))
+            self.balance = {k: float(data.get("balance", {}).get(k, 0.0)) for k in BALANCE_KEYS}
             self.frames = {side: [dict(f) for f in data["frames"][side]] for side in (FRONT, BACK)}
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"a get-up parameter file needs kp, kd and frames.front / frames.back keyframe lists ({exc})") from None
@@ -120,6 +124,13 @@ class GetUpParams:
             for f in frames:
                 if not (0.02 <= float(f.get("s", -1.0)) <= 5.0):
                     raise ValueError(f"get-up {side!r}: every keyframe needs a duration 's' of 0.02..5 s, got {f.get('s')!r}")
+        unknown = sorted(set(data.get("balance", {})) - set(BALANCE_KEYS))
+        if unknown:
+            raise ValueError(f"unknown get-up balance gains {unknown}; known: {list(BALANCE_KEYS)}")
+        for side, frames in self.frames.items():
+            for f in frames:
+                if not 0.0 <= float(f.get("b", 0.0)) <= 1.0:
+                    raise ValueError(f"get-up {side!r}: a keyframe's balance weight 'b' must be 0..1, got {f['b']!r}")
         if self.kp <= 0.0 or self.kd < 0.0:
             raise ValueError(f"get-up gains must be kp > 0, kd >= 0; got {self.kp}, {self.kd}")
 
@@ -129,7 +140,7 @@ class GetUpParams:
         return front if side == FRONT else front + sum(float(f["s"]) for f in self.frames[BACK])
 
     def to_dict(self) -> dict:
-        return {"kp": self.kp, "kd": self.kd, "settle_s": self.settle_s, "frames": self.frames}
+        return {"kp": self.kp, "kd": self.kd, "settle_s": self.settle_s, "balance": dict(self.balance), "frames": self.frames}
 
 
 def load_getup(path: Path | str | None = None) -> GetUpParams:
@@ -142,8 +153,9 @@ class GetUp:
     """Plays one get-up; :meth:`start` then :meth:`step` once per cycle until it returns None."""
 
     def __init__(self, actuators, stance_deg: np.ndarray, params: GetUpParams | None = None,
-                 limits_deg: tuple[np.ndarray, np.ndarray] | None = None) -> None:
-        """``limits_deg`` (lower, upper; actuator order) clips every keyframe to the joints' ranges."""
+                 limits_deg: tuple[np.ndarray, np.ndarray] | None = None, pitch_ref_deg: float = 0.0) -> None:
+        """``limits_deg`` (lower, upper; actuator order) clips every keyframe to the joints' ranges;
+        ``pitch_ref_deg`` is the stance's torso pitch (nose down positive), which the balance holds."""
         self.p = params or load_getup()
         self.actuators = tuple(actuators)
         self.stance = np.asarray(stance_deg, dtype=float)
@@ -153,12 +165,12 @@ class GetUp:
                 q = keyframe_vector(self.actuators, f, base)
                 if limits_deg is not None:
                     q = np.clip(q, limits_deg[0], limits_deg[1])
-                out.append((max(1, int(round(float(f["s"]) / DT))), q))
+                out.append((max(1, int(round(float(f["s"]) / DT))), q, float(f.get("b", 0.0))))
             return out
 
         front = build(self.p.frames[FRONT], self.stance)
         # the last keyframe is the stance, whatever the file says of the joints it does not name
-        front[-1] = (front[-1][0], self.stance.copy())
+        front[-1] = (front[-1][0], self.stance.copy(), front[-1][2])
         # the roll from the back starts from a flat pose: joints it does not name stay at 0, arms along the body
         flat = keyframe_vector(self.actuators, {"sr": -75.0}, np.zeros(len(self.actuators)))
         roll = build(self.p.frames[BACK], flat)
@@ -167,6 +179,11 @@ class GetUp:
         self.out[:, 2] = self.p.kp
         self.out[:, 3] = self.p.kd
         self.side: str | None = None
+        idx = {a: i for i, a in enumerate(self.actuators)}
+        self._i_hp = [idx[a] for a in SYMMETRIC_JOINTS["hp"][:2]]
+        self._i_ap = [idx[a] for a in SYMMETRIC_JOINTS["ap"][:2]]
+        #: the torso pitch the balance holds (deg, nose down positive): the stance's
+        self.pitch_ref_deg = float(pitch_ref_deg)
         self._seg = 0
         self._k = 0
         self._from = self.stance.copy()
@@ -183,18 +200,32 @@ class GetUp:
         self._k = 0
         self._from = np.asarray(q_measured_deg, dtype=float).copy()
 
-    def step(self) -> np.ndarray | None:
-        """This cycle's commands (n, 5: q deg, dq deg/s, kp, kd, tau), or None once the last keyframe is reached."""
+    def step(self, gyro_dps=None, up=None) -> np.ndarray | None:
+        """This cycle's commands (n, 5: q deg, dq deg/s, kp, kd, tau), or None once the last keyframe is reached.
+
+        ``gyro_dps`` (torso rate, torso frame, deg/s) and ``up`` (the world's up direction in the torso frame)
+        feed the balance of keyframes with a weight ``b``: hip and ankle pitch move by
+        ``b (k_hp e + k_hp_rate gy)`` and ``b (k_ap e + k_ap_rate gy)`` (deg), ``e`` the torso's pitch (deg,
+        nose down positive, ``atan2(-up_x, up_z)``) less the stance's, ``gy`` the pitch rate (deg/s, nose
+        down positive)."""
         if self.side is None:
             return None
         frames = self._targets[self.side]
-        n, target = frames[self._seg]
+        n, target, weight = frames[self._seg]
         self._k += 1
         s = 0.5 - 0.5 * math.cos(math.pi * self._k / n)
-        self.out[:, 0] = self._from + s * (target - self._from)
+        q = self.out[:, 0]
+        q[:] = self._from + s * (target - self._from)
+        if weight > 0.0 and up is not None and gyro_dps is not None:
+            e = math.degrees(math.atan2(-up[0], up[2])) - self.pitch_ref_deg
+            b = self.p.balance
+            dh = weight * (b["hp"] * e + b["hp_rate"] * gyro_dps[1])
+            da = weight * (b["ap"] * e + b["ap_rate"] * gyro_dps[1])
+            q[self._i_hp] += dh
+            q[self._i_ap] += da
         self.out[:, 1] = 0.0
         if self._k >= n:
-            self._from = target
+            self._from = target.copy()
             self._seg += 1
             self._k = 0
             if self._seg >= len(frames):
@@ -291,14 +322,18 @@ def trial(sim, walk, getup: "GetUp", side: str, seed: int, hold_s: float = 1.5) 
     after having been up)."""
     from services.motion.offline import torso_up
 
+    from shared.attitude import AttitudeFilter
+
     stand_z = standing_height(sim, walk)  # before the fall: measuring it resets the model
     obs = lay_down(sim, side, seed)
     getup.start(side, obs.q_deg)
+    att = AttitudeFilter()
     t = 0.0
     max_z = 0.0
     max_up = -1.0
     while True:
-        cmd = getup.step()
+        att.update(t, tuple(obs.gyro_dps), tuple(obs.acc))
+        cmd = getup.step(obs.gyro_dps, att.up)
         if cmd is None:
             break
         obs = sim.cycle(cmd)

@@ -254,6 +254,11 @@ class Walk:
             self.q_blend[:] = np.nan
         self.q_prev[:] = np.nan
 
+    @property
+    def standing(self) -> bool:
+        """Standing still in the stance: no step under way, a stop ended, the blend from a reset done."""
+        return self.mode == STAND and self.cycle > self.blend_n and all(abs(v) < 1e-9 for v in self.v)
+
     def stance_deg(self) -> np.ndarray:
         """The joint targets of standing still (deg, actuator order): the first cycle after a reset
         without a blend. Leaves the walk reset."""
@@ -371,30 +376,34 @@ class Walk:
         p = self.p
         return {"vx_max": p.vx_max, "vx_min": p.vx_min, "vy_max": p.vy_max, "omega_max": p.omega_max,
                 "acc_x": p.acc_x, "acc_y": p.acc_y, "acc_omega": p.acc_omega, "step_s": self.Ts,
-                "combined": "ellipsoid"}
+                "combined": "diamond"}
 
-    def command(self, vx: float, vy: float, omega: float) -> None:
-        """Ask for (vx m/s, vy m/s, ω rad/s): each clamped to its limit, then the
-        three scaled together into the ellipsoid ``(vx/vx_lim)² + (vy/vy_max)²
-        + (ω/omega_max)² <= 1`` (``vx_lim`` is vx_max forward, −vx_min
-        backward), since the limits hold one axis at a time and the walk falls
-        combining all three at their maxima."""
+    def scaled(self, vx: float, vy: float, omega: float) -> tuple[float, float, float]:
+        """The command the walk executes for an asked (vx m/s, vy m/s, ω rad/s): each clamped to its limit,
+        then the three scaled together into the diamond ``|vx|/vx_lim + |vy|/vy_max + |ω|/omega_max <= 1``
+        (``vx_lim`` is vx_max forward, −vx_min backward). The limits hold one axis at a time; combined at
+        the surface of the ellipsoid (the same sum of squares) the walk fell in 3 of 6 offline walks to a
+        pose with the coordinator's ``walk_to`` (a command that turns and sidesteps a little every cycle at
+        full speed), in none of 24 with the diamond."""
         p = self.p
         vx = min(p.vx_max, max(p.vx_min, vx))
         vy = min(p.vy_max, max(-p.vy_max, vy))
         omega = min(p.omega_max, max(-p.omega_max, omega))
         lim = p.vx_max if vx >= 0.0 else -p.vx_min
-        r2 = 0.0
+        r = 0.0
         if lim > 0.0:
-            r2 += (vx / lim) ** 2
+            r += abs(vx) / lim
         if p.vy_max > 0.0:
-            r2 += (vy / p.vy_max) ** 2
+            r += abs(vy) / p.vy_max
         if p.omega_max > 0.0:
-            r2 += (omega / p.omega_max) ** 2
-        if r2 > 1.0:
-            k = 1.0 / math.sqrt(r2)
-            vx, vy, omega = vx * k, vy * k, omega * k
-        self.target = [vx, vy, omega]
+            r += abs(omega) / p.omega_max
+        if r > 1.0:
+            vx, vy, omega = vx / r, vy / r, omega / r
+        return vx, vy, omega
+
+    def command(self, vx: float, vy: float, omega: float) -> None:
+        """Ask for (vx m/s, vy m/s, ω rad/s), executed as :meth:`scaled` makes it."""
+        self.target = list(self.scaled(vx, vy, omega))
 
     def step(self, gyro: np.ndarray | None = None, acc: np.ndarray | None = None) -> np.ndarray:
         """Advance 20 ms; ``gyro`` is the torso's rate in rad/s and ``acc`` the
