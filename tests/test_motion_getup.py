@@ -98,7 +98,8 @@ def offline():
     from services.motion.walk import Walk
 
     sim, walk = OfflineT1(), Walk()
-    getup = GetUp(sim.actuators, walk.stance_deg(), limits_deg=walk.t1.limits_deg())
+    getup = GetUp(sim.actuators, walk.stance_deg(), limits_deg=walk.t1.limits_deg(),
+                  pitch_ref_deg=math.degrees(walk.p.torso_pitch))
     return sim, walk, getup
 
 

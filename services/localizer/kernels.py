@@ -1,18 +1,23 @@
-"""The refinement's Gauss-Newton solve compiled with numba: :meth:`PoseTrack.update` in plain loops.
+"""The localizer's hot loops compiled with numba: the refinement's Gauss-Newton solve, the missing-line test.
 
-The numpy path of :mod:`services.localizer.refine` spends most of its time
-in the overhead of small array operations (a frame has a few landmarks and
-a few tens of line points; a solve takes three or four iterations). This
-module is the same computation, term by term, as one compiled function:
-the same gates at the prior, the same association (at the prior and once
-more after the first step), the same Huber weights, the same step
-tolerance. Results agree with the numpy path to rounding (1e-12), which
-``tests/test_localizer_refine.py`` checks on recorded frames.
+The numpy paths (:meth:`services.localizer.refine.PoseTrack.update`,
+:func:`services.localizer.observation.missing_line_length`) spend most of
+their time in the overhead of small array operations: a frame has a few
+landmarks and a few tens of line points, a solve takes three or four
+iterations, and the missing-line test scores one or a few poses. This
+module is the same computation, term by term, in plain loops compiled
+once. :func:`refine` is :meth:`PoseTrack.update` after the fading: the
+same gates at the prior, the same association (at the prior and once more
+after the first step), the same Huber weights, the same step tolerance;
+:func:`missing_lines` the missing-line test for a few poses. Results agree
+with numpy to rounding (``tests/test_localizer_refine.py``,
+``tests/test_localizer_observation.py``).
 
-numba is optional (``pip install -e '.[fast]'``): without it :data:`solve`
-is None and the numpy path runs. ``APOLLO3D_NUMPY_REFINE=1`` turns the
-kernel off. Compiled code is cached next to this file, so only the first
-process after an install compiles it (a few seconds).
+numba is optional (``pip install -e '.[fast]'``): without it the
+functions are None and the numpy paths run; ``APOLLO3D_NUMPY_KERNELS=1``
+turns them off. Compiled code is cached next to this file, so only the
+first process after an install compiles it (seconds); :func:`warm_up`
+loads it (the localizer service does so before its first percept).
 """
 
 from __future__ import annotations
@@ -22,11 +27,11 @@ import os
 
 import numpy as np
 
-__all__ = ["solve", "available", "warm_up"]
+__all__ = ["refine", "missing_lines", "available", "warm_up"]
 
 try:  # numba is an optional extra
-    if os.environ.get("APOLLO3D_NUMPY_REFINE", "") not in ("", "0"):
-        raise ImportError("the numba refinement is turned off (APOLLO3D_NUMPY_REFINE)")
+    if os.environ.get("APOLLO3D_NUMPY_KERNELS", "") not in ("", "0"):
+        raise ImportError("the compiled kernels are turned off (APOLLO3D_NUMPY_KERNELS)")
     from numba import njit
 except ImportError:  # pragma: no cover - depends on the install
     njit = None
@@ -280,6 +285,87 @@ def _solve(mean, cov, lf, lb, lm_cov, sight_perp, p, line_cov, segments, max_ite
     return state, 0.5 * (out + out.T), n_obs, n_in, chi2, iterations
 
 
+def _missing_lines(poses, samples, sample_start, sample_t, segments, segment_length, line_body, line_range,
+                   cam_pos, cam_rot, dz, tan_half, tan_half2, min_range2, tolerance, tolerance_per_m, match_distance):
+    """Samples (n,) of painted line each pose puts in view that no seen line covers (missing_line_length).
+
+    ``tan_half``, ``tan_half2``: the tangent of the shrunk cone's half angle and its square,
+    ``min_range2`` the squared minimum range (m^2), as the numpy path computes them.
+    """
+    n_poses = poses.shape[0]
+    m = samples.shape[0]
+    n_lines = line_body.shape[0] // 2
+    n_seg = segments.shape[0]
+    out = np.zeros(n_poses, dtype=np.int64)
+    expected = np.zeros(m, dtype=np.bool_)
+    covered = np.zeros(m, dtype=np.bool_)
+    ends = np.empty((3, 2))
+    for k in range(n_poses):
+        x, y, th = poses[k, 0], poses[k, 1], poses[k, 2]
+        c, s = math.cos(th), math.sin(th)
+        any_expected = False
+        for i in range(m):
+            dx = samples[i, 0] - x
+            dy = samples[i, 1] - y
+            r0 = c * dx + s * dy - cam_pos[0]
+            r1 = c * dy - s * dx - cam_pos[1]
+            r2 = -cam_pos[2] - dz
+            v0 = r0 * cam_rot[0, 0] + r1 * cam_rot[1, 0] + r2 * cam_rot[2, 0]
+            v1 = r0 * cam_rot[0, 1] + r1 * cam_rot[1, 1] + r2 * cam_rot[2, 1]
+            v2 = r0 * cam_rot[0, 2] + r1 * cam_rot[1, 2] + r2 * cam_rot[2, 2]
+            e = (v0 > 0.0) and (abs(v1) < tan_half * v0) and (v2 * v2 < tan_half2 * (v0 * v0 + v1 * v1))
+            e = e and (v0 * v0 + v1 * v1 + v2 * v2 > min_range2)
+            expected[i] = e
+            covered[i] = False
+            any_expected = any_expected or e
+        if n_lines == 0 or not any_expected:
+            count = 0
+            for i in range(m):
+                count += expected[i]
+            out[k] = count
+            continue
+        for ln in range(n_lines):
+            for e in range(2):
+                bx, by = line_body[2 * ln + e, 0], line_body[2 * ln + e, 1]
+                ends[e, 0] = x + c * bx - s * by
+                ends[e, 1] = y + s * bx + c * by
+            ends[2, 0] = (ends[0, 0] + ends[1, 0]) / 2.0
+            ends[2, 1] = (ends[0, 1] + ends[1, 1]) / 2.0
+            best, best_total = 0, math.inf
+            for j in range(n_seg):
+                ax, ay = segments[j, 0], segments[j, 1]
+                abx, aby = segments[j, 2] - ax, segments[j, 3] - ay
+                len2 = max(abx * abx + aby * aby, 1e-12)
+                total = 0.0
+                for q in range(3):
+                    t = ((ends[q, 0] - ax) * abx + (ends[q, 1] - ay) * aby) / len2
+                    t = min(max(t, 0.0), 1.0)
+                    ddx = ends[q, 0] - (ax + t * abx)
+                    ddy = ends[q, 1] - (ay + t * aby)
+                    total += math.sqrt(ddx * ddx + ddy * ddy)
+                if total < best_total:
+                    best, best_total = j, total
+            if not best_total <= 3.0 * match_distance:
+                continue
+            ax, ay = segments[best, 0], segments[best, 1]
+            abx, aby = segments[best, 2] - ax, segments[best, 3] - ay
+            length = segment_length[best]
+            lo, hi = math.inf, -math.inf
+            for e in range(2):
+                t = ((ends[e, 0] - ax) * abx + (ends[e, 1] - ay) * aby) / (length * length)
+                grow = (tolerance + tolerance_per_m * line_range[2 * ln + e]) / length
+                lo = min(lo, t - grow)
+                hi = max(hi, t + grow)
+            for i in range(sample_start[best], sample_start[best + 1]):
+                if lo <= sample_t[i] <= hi:
+                    covered[i] = True
+        count = 0
+        for i in range(m):
+            count += expected[i] and not covered[i]
+        out[k] = count
+    return out
+
+
 if njit is not None:
     _wrap = njit(cache=True)(_wrap)
     _huber = njit(cache=True)(_huber)
@@ -289,19 +375,23 @@ if njit is not None:
     _innovation = njit(cache=True)(_innovation)
     _accumulate = njit(cache=True)(_accumulate)
     _normal_equations = njit(cache=True)(_normal_equations)
-    solve = njit(cache=True)(_solve)
+    refine = njit(cache=True)(_solve)
+    missing_lines = njit(cache=True)(_missing_lines)
 else:  # pragma: no cover - depends on the install
-    solve = None
+    refine = missing_lines = None
 
-#: whether the compiled refinement is in use
-available = solve is not None
+#: whether the compiled kernels are in use
+available = refine is not None
 
 
 def warm_up() -> None:
-    """Load (or compile) the kernel now, not at the first vision frame: one tiny solve."""
-    if solve is None:
+    """Load (or compile) the kernels now, not at the first vision frame: a tiny call of each."""
+    if refine is None:
         return
     none3, none33 = np.zeros((0, 3)), np.zeros((0, 3, 3))
+    segment = np.array([[0.0, 0.0, 1.0, 0.0]])
     for n in (4, 6):
-        solve(np.zeros(n), np.eye(n), none3, none3, none33, none33, none3, none33, np.array([[0.0, 0.0, 1.0, 0.0]]),
-              1, 1e-5, 3.0, 25.0, 16.0, 0.5)
+        refine(np.zeros(n), np.eye(n), none3, none3, none33, none33, none3, none33, segment,
+               1, 1e-5, 3.0, 25.0, 16.0, 0.5)
+    missing_lines(np.zeros((1, 3)), np.zeros((1, 2)), np.array([0, 1]), np.array([0.5]), segment, np.ones(1),
+                  np.zeros((2, 3)), np.ones(2), np.zeros(3), np.eye(3), 0.0, 1.0, 1.0, 0.36, 0.1, 0.02, 0.5)
