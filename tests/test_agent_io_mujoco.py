@@ -139,3 +139,33 @@ async def test_mujoco_backend_strips_truth_and_sends_what_the_server_accepts(tmp
         server.close()
         for c in (percepts, truths, rejected, status, alive):
             c.close()
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_the_recorder_writes_what_the_replays_read_with_the_truth_in_the_team_frame(tmp_path, side):
+    from services.agent_io.mujoco_percept import parse_mujoco_perception
+    from services.agent_io.service import PerceptionRecorder
+    from services.localizer.replay import _truth_pose, read_records
+
+    raw, truth = recorded_perceptions()[0]
+    agent = AgentId(TEAM, UNUM, side)
+    parsed = parse_mujoco_perception(raw.encode(), agent)
+    path = tmp_path / "rec.jsonl"
+    rec = PerceptionRecorder(str(path))
+    rec.write(parsed.percept, raw.encode(), parsed.truth, (-3.0, 1.0, math.pi / 2))
+    rec.write(parsed.percept, raw.encode(), parsed.truth, None)
+    rec.close()
+    records = list(read_records(str(path)))
+    assert len(records) == 2 and records[0].raw == raw and records[0].agent == agent
+    assert records[0].beam == pytest.approx((-3.0, 1.0, math.pi / 2)) and records[1].beam is None
+    x, y, yaw_deg, tilt_deg = _truth_pose(json.loads(path.read_text().splitlines()[0])["truth"])
+    gx, gy = truth["torso_xyz"][:2]
+    assert (x, y) == pytest.approx((gx, gy) if side == "left" else (-gx, -gy))
+    assert 0.0 <= tilt_deg < 20.0
+
+
+def test_a_recording_path_that_cannot_be_opened_is_a_clear_error(tmp_path):
+    from services.agent_io.service import AgentIOService, AgentIOSettings
+
+    with pytest.raises(ValueError, match="record_path .* cannot be opened"):
+        AgentIOService(AgentIOSettings(server="mujoco://127.0.0.1:60000", record_path=str(tmp_path / "no" / "{team}-{unum}.jsonl")))

@@ -55,6 +55,7 @@ import asyncio
 import base64
 import binascii
 import contextlib
+import json
 import math
 import logging
 import time
@@ -117,6 +118,11 @@ class AgentIOSettings:
     say_volume_percent: float = 100.0
     #: rcssservermj: walk with the motion core (services/motion); off: stand in the posture
     walk: bool = True
+    #: append every raw perception to this JSONL file (``apollo3d replay localization FILE --server ...
+    #: --score`` reads it): the agent, the server's text, the beam sent before it and the server's
+    #: truth in the team frame, for evaluation only; ``{team}`` and ``{unum}`` are replaced (one file per
+    #: agent: several processes must not append to one file); empty: no recording
+    record_path: str = ""
 
     def __post_init__(self) -> None:
         keys.check_team_name(self.team)
@@ -159,6 +165,15 @@ class AgentIOService(Service):
         #: rcssservermj's walk (None: standing posture only), made when the session starts
         self._motion = None
         self._walk_enabled = settings.walk
+        self._recorder = None
+        if settings.record_path:
+            path = settings.record_path.format(team=settings.team, unum=settings.unum)
+            try:
+                self._recorder = PerceptionRecorder(path)
+            except OSError as exc:
+                raise ValueError(f"agent_io record_path {path!r} cannot be opened ({exc}); give a writable file") from None
+        #: the beam (x, y, theta rad, team frame) sent with the last answer, for the recording
+        self._beam_sent: tuple[float, float, float] | None = None
 
     async def main(self) -> None:
         s = self.settings
@@ -171,6 +186,15 @@ class AgentIOService(Service):
             self.rejected_pub = self.publisher(keys.rejected(s.team, s.unum))
             self.subscribe(keys.say(s.team, s.unum), Say, self._on_say)
         session = self._mujoco_session if self.scheme == "mujoco" else self._simspark_session
+        try:
+            await self._serve(session)
+        finally:
+            if self._recorder is not None:
+                self._recorder.close()
+
+    async def _serve(self, session) -> None:
+        """Connect, run ``session``, reconnect with a growing back-off; until cancelled."""
+        s = self.settings
         backoff = s.reconnect_initial_s
         while True:
             try:
@@ -308,6 +332,7 @@ class AgentIOService(Service):
                     if percept.play_mode in BEAM_MODES:
                         try:
                             parts.append(mujoco_effectors.beam(*action.beam, side=percept.agent.side))
+                            self._beam_sent = action.beam
                             if motion is not None:
                                 motion.restart(beamed=True)
                             self.count("beams_sent")
@@ -352,6 +377,13 @@ class AgentIOService(Service):
         if parsed is None:
             return None
         percept = parsed.percept
+        if self._recorder is not None:
+            self._recorder.write(percept, data, parsed.truth, self._beam_sent)
+            self._beam_sent = None
+            if self._recorder.failed:
+                self.count("record_failures")
+                self.errors.warning("record", "the perception recording stopped", path=s.record_path, error=self._recorder.failed)
+                self._recorder = None
         self.percept_pub.put(percept)
         self.count("percepts_published")
         if parsed.truth:
@@ -511,3 +543,52 @@ class AgentIOService(Service):
             return
         self._actions[action.cycle] = action
         self._action_arrived.set()
+
+
+class PerceptionRecorder:
+    """Raw perceptions as JSONL records that the replays read (:func:`services.localizer.replay.read_records`).
+
+    One line per perception: ``agent`` (team, unum, side), ``cycle_index``, ``sim_time`` (s), ``raw`` (the
+    server's text), ``beam`` (``{x, y, theta_deg}``, team frame, the beam sent with the answer before
+    it), ``truth`` (the server's torso pose in the agent's team frame: ``torso_xyz`` m, ``torso_yaw_deg``,
+    ``torso_tilt_deg``; evaluation only, never read by the cores). A write that fails (a full disk) is
+    counted by the caller's service and stops the recording, never the agent."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self._file = open(path, "a", buffering=1 << 16)  # noqa: SIM115 - held for the session's life
+        self._n = 0
+        self.failed = ""
+
+    def write(self, percept: Percept, raw: bytes, truth: dict | None, beam) -> None:
+        if self._file is None:
+            return
+        record = {
+            "agent": {"team": percept.agent.team, "unum": percept.agent.unum, "side": percept.agent.side},
+            "cycle_index": self._n,
+            "sim_time": percept.server_time_s,
+            "raw": raw.decode("ascii", "replace"),
+        }
+        if beam is not None:
+            record["beam"] = {"x": beam[0], "y": beam[1], "theta_deg": math.degrees(beam[2])}
+        if truth and "torso_xyz" in truth and "torso_quat" in truth:
+            x, y, z = truth["torso_xyz"]
+            yaw = yaw_of_quaternion(truth["torso_quat"])
+            _w, qx, qy, _qz = truth["torso_quat"]
+            if percept.agent.side == "right":  # the server's truth is global; the estimates are in the team frame
+                x, y, yaw = -x, -y, yaw + math.pi
+            up = max(-1.0, min(1.0, 1.0 - 2.0 * (qx * qx + qy * qy)))
+            record["truth"] = {"torso_xyz": [x, y, z], "torso_yaw_deg": math.degrees(math.remainder(yaw, math.tau)),
+                               "torso_tilt_deg": math.degrees(math.acos(up))}
+        self._n += 1
+        try:
+            self._file.write(json.dumps(record) + "\n")
+        except OSError as exc:
+            self.failed = str(exc)
+            self.close()
+
+    def close(self) -> None:
+        if self._file is not None:
+            with contextlib.suppress(OSError):
+                self._file.close()
+            self._file = None
