@@ -80,6 +80,7 @@ from services.channel_emulator.rules import ChannelRules, Listener, Utterance
 from services.coordinator.formation import FormationSelector, make_formation
 from services.coordinator.tactics import Profile, TacticsParams, Tactician, is_fallen
 from services.coordinator.team_channel import TeamChannelAgent
+from services.localizer import kernels
 from services.localizer.particle_filter import Localizer, LocalizerParams
 from services.simulator.perception import GameStateInfo, perception_text
 from services.simulator.referee import Referee
@@ -259,6 +260,7 @@ def run_benchmark(seed: int = 0, cycles: int = 1500, side: str = "left", unum: i
                   profile: str = "voting", particles: int = 1000) -> dict[str, Any]:
     """The benchmark's result (module docstring) without printing it."""
     t_start = time.perf_counter()
+    kernels.warm_up()  # as the localizer service does before its first percept
     world_seed, vision_seed, place_seed, filter_seed = np.random.SeedSequence(seed).spawn(4)
     field = SIMSPARK_FIELD
     params = TacticsParams()

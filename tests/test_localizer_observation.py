@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from services.localizer import kernels
 from services.localizer.observation import (
     SIMSPARK_VISION_NOISE,
     FrameLikelihood,
@@ -160,8 +161,9 @@ def test_missing_line_length_is_zero_at_the_truth_and_positive_elsewhere():
     assert lengths[1] > 1.0
 
 
-def test_missing_line_length_of_a_few_poses_equals_that_of_many():
+def test_missing_line_length_of_a_few_poses_equals_that_of_many(monkeypatch):
     """The range-by-range marking (a few poses) and the one-comparison path (many) count the same samples."""
+    monkeypatch.setattr(kernels, "missing_lines", None)
     rng = np.random.default_rng(8)
     for _ in range(20):
         truth = np.array([rng.uniform(-12, 12), rng.uniform(-8, 8), rng.uniform(-math.pi, math.pi)])
@@ -170,6 +172,22 @@ def test_missing_line_length_of_a_few_poses_equals_that_of_many():
         together = missing_line_length(poses, frame, GEOMETRY)
         one_by_one = np.concatenate([missing_line_length(p[None, :], frame, GEOMETRY) for p in poses])
         np.testing.assert_array_equal(together, one_by_one)
+
+
+@pytest.mark.skipif(not kernels.available, reason="numba is not installed (the fast extra)")
+def test_the_compiled_missing_line_test_counts_as_numpy(monkeypatch):
+    rng = np.random.default_rng(9)
+    compiled, numpy_path = [], []
+    for _ in range(30):
+        truth = np.array([rng.uniform(-12, 12), rng.uniform(-8, 8), rng.uniform(-math.pi, math.pi)])
+        frame = _frame(tuple(truth), rng, pan=rng.uniform(-1.5, 1.5))
+        poses = truth + rng.normal(0.0, [0.5, 0.5, 0.2], (7, 3))
+        dz = rng.normal(0.0, 0.02)
+        compiled.append(missing_line_length(poses, frame, GEOMETRY, dz))
+        with monkeypatch.context() as m:
+            m.setattr(kernels, "missing_lines", None)
+            numpy_path.append(missing_line_length(poses, frame, GEOMETRY, dz))
+    np.testing.assert_array_equal(np.concatenate(compiled), np.concatenate(numpy_path))
 
 
 def test_camera_height_offset_from_the_elevations():

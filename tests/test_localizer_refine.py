@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from services.localizer import refine_kernel
+from services.localizer import kernels
 from services.localizer.observation import build_frame
 from services.localizer.refine import PoseTrack, RefineSettings
 from services.localizer.synthetic import simulate_vision
@@ -181,7 +181,7 @@ def test_bad_fading_settings_are_refused():
     assert RefineSettings(fade_gate=math.inf).fade_gate == math.inf  # fading off
 
 
-@pytest.mark.skipif(not refine_kernel.available, reason="numba is not installed (the fast extra)")
+@pytest.mark.skipif(not kernels.available, reason="numba is not installed (the fast extra)")
 @pytest.mark.parametrize("calibration", [False, True])
 @pytest.mark.parametrize("settings", [SETTINGS, STILL], ids=["fading", "still"])
 def test_the_compiled_refinement_gives_the_numpy_results(monkeypatch, calibration, settings):
@@ -199,8 +199,8 @@ def test_the_compiled_refinement_gives_the_numpy_results(monkeypatch, calibratio
         if calibration:
             mean, sd = np.append(mean, (0.001, -0.002)), sd + [0.003, 0.003]
         results = []
-        for kernel in (refine_kernel.solve, None):
-            monkeypatch.setattr(refine_kernel, "solve", kernel)
+        for kernel in (kernels.refine, None):
+            monkeypatch.setattr(kernels, "refine", kernel)
             track = PoseTrack(mean, np.diag(np.square(sd)))
             results.append((track.update(frame, FIELD, settings), track.mean, track.cov))
         (ra, ma, ca), (rb, mb, cb) = results

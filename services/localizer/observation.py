@@ -60,6 +60,7 @@ from typing import Sequence
 
 import numpy as np
 
+from services.localizer import kernels
 from shared.vision_model import SIMSPARK_VISION_NOISE, VisionNoiseModel
 from shared.field import FieldModel
 from shared.geometry import polar_to_xyz, torso_rotation
@@ -419,6 +420,7 @@ class FieldGeometry:
         #: the samples of segment j are ``sample_start[j]:sample_start[j + 1]``, ``sample_t`` ascending
         self.sample_start = np.concatenate(([0], np.cumsum([len(t) for t in ts]))).tolist()
         self.sample_t_lists = [t.tolist() for t in ts]
+        self.sample_start_array = np.asarray(self.sample_start, dtype=np.int64)
         d = self.segments[:, 2:] - self.segments[:, :2]
         self.segment_length = np.hypot(d[:, 0], d[:, 1])
         #: length of painted line each sample stands for (m)
@@ -477,6 +479,16 @@ def missing_line_length(
     Vectorized over poses; meant for tens or hundreds of poses, not
     thousands.
     """
+    if kernels.missing_lines is not None:
+        tan_half = math.tan(_VIEW_HALF_ANGLE_RAD - margin)
+        c = np.ascontiguousarray
+        count = kernels.missing_lines(
+            c(poses, dtype=float).reshape(-1, 3), geometry.line_samples, geometry.sample_start_array,
+            geometry.sample_t, geometry.segments, geometry.segment_length, c(frame.line_body, dtype=float).reshape(-1, 3),
+            c(frame.line_range, dtype=float), c(frame.camera_position, dtype=float), c(frame.camera_rotation, dtype=float),
+            float(dz), tan_half, tan_half**2, min_range**2, tolerance, tolerance_per_m, match_distance,
+        )
+        return count * geometry.sample_length
     samples = np.column_stack((geometry.line_samples, np.zeros(len(geometry.line_samples))))
     cam = _field_to_camera(samples, poses, frame, dz)
     expected = _in_view_cone(cam, margin) & (np.sum(cam * cam, axis=-1) > min_range**2)

@@ -49,7 +49,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from shared.field import FieldModel
-from services.localizer import refine_kernel
+from services.localizer import kernels
 from services.localizer.observation import FrameObservations, point_segment_distance
 
 __all__ = ["RefineSettings", "RefineResult", "PoseTrack"]
@@ -290,7 +290,7 @@ class PoseTrack:
         segments = field_team.lines_array
         if math.isfinite(settings.fade_gate):
             self._fade(frame, field_team, settings)
-        if refine_kernel.solve is not None:
+        if kernels.refine is not None:
             return self._update_compiled(frame, lm_cov, segments, settings)
         prior_info = np.linalg.inv(self.cov)
         lm_chol_inv = np.linalg.inv(np.linalg.cholesky(lm_cov)) if frame.n_landmarks else None
@@ -332,13 +332,13 @@ class PoseTrack:
 
     def _update_compiled(self, frame: FrameObservations, lm_cov: np.ndarray, segments: np.ndarray,
                          settings: RefineSettings) -> RefineResult:
-        """:meth:`update` after the fading, by the compiled kernel (:mod:`~services.localizer.refine_kernel`)."""
+        """:meth:`update` after the fading, by the compiled kernel (:mod:`~services.localizer.kernels`)."""
         c = np.ascontiguousarray
         line_cov = frame.line_cov_without_calibration if self.estimates_calibration else frame.line_cov
         sight_perp = frame.landmark_sight_perp if self.estimates_calibration else _NO_SIGHT
         if len(sight_perp) != frame.n_landmarks:
             sight_perp = np.zeros((frame.n_landmarks, 3, 3))
-        mean, cov, n_obs, n_in, chi2, iterations = refine_kernel.solve(
+        mean, cov, n_obs, n_in, chi2, iterations = kernels.refine(
             c(self.mean, dtype=float), c(self.cov, dtype=float),
             c(frame.landmark_field, dtype=float).reshape(-1, 3), c(frame.landmark_body, dtype=float).reshape(-1, 3),
             c(lm_cov, dtype=float).reshape(-1, 3, 3), c(sight_perp, dtype=float),

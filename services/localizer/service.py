@@ -25,7 +25,7 @@ from shared.schemas import Action, Percept, Pose
 from shared.estimate_log import EstimateBatcher
 from shared.service import Service
 
-from services.localizer import refine_kernel
+from services.localizer import kernels
 from services.localizer.observation import field_geometry
 from services.localizer.particle_filter import Localizer, LocalizerParams
 
@@ -110,7 +110,7 @@ class LocalizerService(Service):
             else asyncio.sleep(0, None)
         )
         self._warm_pose, _, _ = await asyncio.gather(
-            ask, asyncio.to_thread(field_geometry, self.field), asyncio.to_thread(refine_kernel.warm_up)
+            ask, asyncio.to_thread(field_geometry, self.field), asyncio.to_thread(kernels.warm_up)
         )
         while True:
             percept = await percepts.get()
