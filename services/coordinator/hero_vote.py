@@ -312,6 +312,11 @@ def times_to_ball(
     target = np.asarray(target_xy, dtype=float).reshape(2)
     if not (np.all(np.isfinite(xy)) and np.all(np.isfinite(ball)) and np.all(np.isfinite(target))):
         raise VoteError("positions, ball and target must be finite")
+    if len(xy) <= _FEW_CANDIDATES:
+        return np.array([
+            _time_to_ball(px, py, th, down, bx, by, target[0], target[1], p)
+            for (px, py), th, down, (bx, by) in zip(xy.tolist(), theta.tolist(), fallen.tolist(), ball.tolist())
+        ])
     to_target = target - ball
     dist_target = np.hypot(to_target[:, 0], to_target[:, 1])[:, None]
     u = np.where(dist_target > 1e-9, to_target / np.maximum(dist_target, 1e-12), np.array([1.0, 0.0]))
@@ -352,6 +357,58 @@ def times_to_ball(
         np.abs(_wrap(first_dir - heading)) + np.abs(_wrap(aim - arrive_dir)),
     )
     return path / p.walk_speed_mps + turn / p.turn_speed_rps + np.where(fallen, p.get_up_s, 0.0)
+
+
+#: up to a team of candidates the times are computed one by one in floats (numpy's per-call cost
+#: is most of the time for so few), beyond it vectorized
+_FEW_CANDIDATES = 16
+
+
+def _wrap1(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _time_to_ball(px: float, py: float, theta: float, fallen: bool, bx: float, by: float, tx: float, ty: float,
+                  p: VoteParams) -> float:
+    """:func:`times_to_ball` of one candidate, the same steps in floats."""
+    to_tx, to_ty = tx - bx, ty - by
+    dist_target = math.hypot(to_tx, to_ty)
+    if dist_target > 1e-9:
+        d = max(dist_target, 1e-12)
+        ux, uy = to_tx / d, to_ty / d
+    else:
+        ux, uy = 1.0, 0.0
+    aim = math.atan2(uy, ux)
+    r = p.approach_m
+    apx, apy = bx - r * ux, by - r * uy
+    ax, ay = px - bx, py - by  # ball -> player
+    da = math.hypot(ax, ay)
+    cos_phi = min(max((ax * -ux + ay * -uy) / max(da, 1e-12), -1.0), 1.0)
+    phi = math.acos(cos_phi)
+    alpha = math.acos(min(max(r / max(da, 1e-12), -1.0), 1.0))
+    around = da > r and phi > alpha
+    to_px, to_py = apx - px, apy - py
+    straight = math.hypot(to_px, to_py)
+    tangent = math.sqrt(max(da**2 - r**2, 0.0))
+    path = tangent + r * (phi - alpha) if around else straight
+    straight_dir = math.atan2(to_py, to_px)
+    angle_a = math.atan2(ay, ax)
+    angle_p = math.atan2(-uy, -ux)
+    w = _wrap1(angle_p - angle_a)
+    side = 1.0 if w >= 0.0 else -1.0  # the way round to P: +1 counter-clockwise (and on it)
+    if around:
+        tangent_point_angle = angle_a + side * alpha
+        t_px, t_py = bx + r * math.cos(tangent_point_angle), by + r * math.sin(tangent_point_angle)
+        first_dir = math.atan2(t_py - py, t_px - px)
+        arrive_dir = angle_p + side * math.pi / 2.0
+    else:
+        first_dir = arrive_dir = straight_dir
+    heading = math.atan2(-ay, -ax) if math.isnan(theta) else theta
+    if straight < 1e-6:
+        turn = abs(_wrap1(aim - heading))
+    else:
+        turn = abs(_wrap1(first_dir - heading)) + abs(_wrap1(aim - arrive_dir))
+    return path / p.walk_speed_mps + turn / p.turn_speed_rps + (p.get_up_s if fallen else 0.0)
 
 
 def time_to_ball(
