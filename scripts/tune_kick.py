@@ -18,7 +18,11 @@ legs alternately; the same seeds for every candidate of a run) of
 * a fall during the kick or the 1.5 s after it: 20 - 10 × the fraction of that time it stood;
 * ``max(0, 6 - roll distance in m)`` (the benchmark asks a median of 5 m);
 * ``min(|direction error|, 45 deg) / 5 deg``;
-* ``0.3 ×`` the kick's duration in s.
+* ``0.3 ×`` the kick's duration in s;
+
+with ``--slow-swing S`` every candidate also kicks the same seeds with a swing of S seconds (only
+2 m of roll asked) and the two costs are averaged, so one set of keyframes holds from the slowest
+to the fastest kick.
 
 After the search, the speed table: the tuned kick with its swing lengthened in steps (``--table``)
 gives the median launch speed of each over ``--calib`` seeds; the slowest swings that still give a
@@ -87,12 +91,12 @@ def run_trials(params: KickParams, sim, walk, seeds, speed=None) -> list[dict]:
     return [trial(sim, walk, kick, LEFT if n % 2 == 0 else RIGHT, speed, seed) for n, seed in enumerate(seeds)]
 
 
-def cost_of(results: list[dict], hold_s: float = 1.5) -> float:
+def cost_of(results: list[dict], hold_s: float = 1.5, distance_m: float = 6.0) -> float:
     total = 0.0
     for r in results:
         if r["fell"]:
             total += 20.0 - 10.0 * min(1.0, r["fell_at_s"] / (r["seconds"] + hold_s))
-        total += max(0.0, 6.0 - r["distance_m"])
+        total += max(0.0, distance_m - r["distance_m"])
         total += min(abs(r["direction_err_deg"]), 45.0) / 5.0
         total += 0.3 * r["seconds"]
     return total / len(results)
@@ -133,6 +137,61 @@ def calibrate(params: KickParams, sim, walk, seeds, factors) -> tuple[list, list
     return rows, pairs, raw
 
 
+def calibrate_direction(params: KickParams, sim, walk, seeds, offsets=(-0.04, -0.02, 0.0, 0.02, 0.04)) -> dict:
+    """The ball's direction against a sideways offset of the ball from its spot: a least-squares
+    slope (deg per m, one intercept per leg) over the fastest kicks at each offset. The gain
+    (m/rad) moves the spot for a direction; the stated range is what the offsets that kept every
+    kick up and within 10 deg of the fit reached."""
+    rows = []
+    for dy in offsets:
+        kick = Kick(walk, params)
+        for n, seed in enumerate(seeds):
+            side = LEFT if n % 2 == 0 else RIGHT
+            r = trial(sim, walk, kick, side, None, seed, offset_m=(0.0, dy))
+            rows.append((dy, side, r))
+    ok = [(dy, side, r) for dy, side, r in rows if not r["fell"] and r["touched"]]
+    if len(ok) < 4:
+        return {"gain_m_per_rad": None, "note": "too few kicks stood"}
+    a = np.array([[dy, side == LEFT, side == RIGHT] for dy, side, _ in ok], dtype=float)
+    e = np.array([r["direction_err_deg"] for _, _, r in ok])
+    (slope, bias_l, bias_r), *_ = np.linalg.lstsq(a, e, rcond=None)
+    resid = e - a @ np.array([slope, bias_l, bias_r])
+    reach = 0.0
+    for dy in offsets:
+        at = [r for d, _, r in rows if d == dy]
+        idx = [i for i, (d, _, _) in enumerate(ok) if d == dy]
+        if len(idx) == len(at) and all(abs(resid[i]) <= 10.0 for i in idx):
+            reach = max(reach, abs(slope * dy))
+    out = {"slope_deg_per_m": round(float(slope), 2), "bias_deg": {"left": round(float(bias_l), 2), "right": round(float(bias_r), 2)},
+           "residual_deg_rms": round(float(np.sqrt(np.mean(resid ** 2))), 2), "kicks": len(rows), "stood": len(ok)}
+    if abs(slope) < 20.0:  # under 0.8 deg per 4 cm: the spot does not steer the ball
+        out["gain_m_per_rad"] = None
+        return out
+    out["gain_m_per_rad"] = round(float(1.0 / np.radians(slope)), 4)
+    # the legs' mirrored bias (the left leg's bias, the right's opposite) comes off the spot's ball_y_m
+    mirrored = 0.5 * (bias_l - bias_r)
+    out["ball_y_m_correction"] = round(float(mirrored / slope), 4) if abs(mirrored) > 2.0 else 0.0
+    out["max_rad"] = round(float(min(0.5, np.radians(reach))), 4)
+    print(f"direction: {out}", flush=True)
+    return out
+
+
+def candidate_cost(params: KickParams, sim, walk, seeds, slow_swing: float | None) -> float:
+    """The fastest kick's cost; with ``slow_swing`` (s) the mean with that slower swing's kicks
+    (which only need to roll ``SLOW_DISTANCE_M``), so that one set of keyframes holds across the
+    speed range."""
+    c = cost_of(run_trials(params, sim, walk, seeds))
+    if slow_swing is None:
+        return c
+    data = params.to_dict()
+    data["speed_table"] = [[slow_swing, 1.0]]
+    slow = cost_of(run_trials(KickParams(data), sim, walk, seeds), distance_m=SLOW_DISTANCE_M)
+    return 0.5 * (c + slow)
+
+
+SLOW_DISTANCE_M = 2.0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seed", type=int, default=0)
@@ -140,6 +199,8 @@ def main(argv=None) -> int:
     ap.add_argument("--popsize", type=int, default=12)
     ap.add_argument("--sigma", type=float, default=0.5)
     ap.add_argument("--trials", type=int, default=4, help="kicks per candidate")
+    ap.add_argument("--slow-swing", type=float, default=None,
+                    help="also kick every candidate with this swing (s) and average the costs")
     ap.add_argument("--minutes", type=float, default=1e9, help="stop the search after this wall time")
     ap.add_argument("--calib", type=int, default=6, help="kicks per speed-table row")
     ap.add_argument("--table", default="1,1.25,1.5,2,2.5,3", help="swing duration factors of the speed table")
@@ -158,7 +219,7 @@ def main(argv=None) -> int:
     seeds = [1000 * args.seed + i for i in range(args.trials)]
     x0 = to_x(base)
     t0 = time.time()
-    c0 = cost_of(run_trials(to_params(base, x0), sim, walk, seeds))
+    c0 = candidate_cost(to_params(base, x0), sim, walk, seeds, args.slow_swing)
     best = (c0, x0)
     print(f"start: cost {c0:.3f}, {len(x0)} numbers searched", flush=True)
     es = cma.CMAEvolutionStrategy(x0, args.sigma, {"seed": args.seed + 1, "popsize": args.popsize, "verbose": -9})
@@ -170,7 +231,7 @@ def main(argv=None) -> int:
         costs = []
         for x in xs:
             try:
-                c = cost_of(run_trials(to_params(base, x), sim, walk, seeds))
+                c = candidate_cost(to_params(base, x), sim, walk, seeds, args.slow_swing)
             except ValueError:
                 c = 40.0  # a keyframe out of the legs' reach
             costs.append(c)
@@ -192,6 +253,12 @@ def main(argv=None) -> int:
         a, b = np.linalg.lstsq(np.stack([v, v * v], axis=1), d, rcond=None)[0]
         data["roll_fit"] = [round(float(a), 4), round(float(b), 4)]
     final = KickParams(data)
+    direction = calibrate_direction(final, sim, walk, calib_seeds)
+    if direction.get("gain_m_per_rad") is not None:
+        data["direction_gain_m_per_rad"] = direction["gain_m_per_rad"]
+        data["max_direction_rad"] = direction["max_rad"]
+        data["ball_y_m"] = round(data.get("ball_y_m", 0.0) + direction["ball_y_m_correction"], 4)
+        final = KickParams(data)
     vmin, vmax = min(r[1] for r in final.speed_table), max(r[1] for r in final.speed_table)
     check_seeds = [5000 + 1000 * args.seed + i for i in range(args.check)]
     held_out = {}
@@ -211,8 +278,10 @@ def main(argv=None) -> int:
     history.append({
         "command": "scripts/tune_kick.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "seed": args.seed, "generations": gens, "popsize": args.popsize, "trials": args.trials,
+        "slow_swing_s": args.slow_swing,
         "sigma": args.sigma, "cost": round(best[0], 4), "start_cost": round(c0, 4),
-        "minutes": round((time.time() - t0) / 60.0, 1), "calibration": raw, "held_out": held_out,
+        "minutes": round((time.time() - t0) / 60.0, 1), "calibration": raw, "direction": direction,
+        "held_out": held_out,
         "date": dt.date.today().isoformat(), "commit": commit,
         "versions": {"rcsssmj": version("rcsssmj"), "mujoco": mujoco.__version__, "cma": cma.__version__},
     })

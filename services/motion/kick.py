@@ -11,12 +11,19 @@ Keyframes are Cartesian, in the stance's frame, so that they survive a change of
 stance: each one names offsets (m, rad) of the torso and of the kicking foot from where they are in
 the stance, and the leg IK (:mod:`.ik`) turns them into joint angles once, at construction:
 
-* ``torso_x``, ``torso_y``, ``torso_z``: the torso's move, ``torso_y`` positive toward the support
-  leg (the weight shift), ``torso_roll`` (positive leans toward the support leg) and
-  ``torso_pitch`` (positive nose down) on top of the walk's ``torso_pitch``;
+* ``shift`` (0..1.3): the weight shift; the whole body's centre of mass (from the MJCF's masses,
+  :func:`.t1_model.com_in_torso`) goes this fraction of the way from where it stands in the stance
+  to over the support sole's centre, the torso moving until it is there (four passes of IK and
+  CoM); ``torso_x``, ``torso_y`` (positive toward the support leg) move that CoM goal, ``torso_z``
+  the torso's height; ``torso_roll`` (positive leans toward the support leg) and ``torso_pitch``
+  (positive nose down) turn the torso on top of the walk's ``torso_pitch``;
 * ``foot_x`` (forward), ``foot_y`` (positive outward), ``foot_z`` (up) of the kicking foot's sole
   centre, ``foot_pitch`` (positive toes down), ``foot_yaw`` (positive toes outward);
-* the support foot stays where it stands.
+* the support foot stays where it stands; the torso's rate (gyro) feeds back into the support
+  leg's hip and ankle as the walk's does (``gyro_*`` gains, rad per rad/s; the walk's by default).
+
+The gains of the legs (``kp_leg``, ``kd_leg``) are the kick's own: the walk's are too soft to hold
+the robot on one bent leg (the support knee sags and the body rolls over the support foot).
 
 The file describes a kick with the left leg; a kick with the right leg mirrors it (lateral offsets,
 rolls and yaws flip). ``swing`` names the keyframe that swings the foot through the ball: its
@@ -258,9 +265,8 @@ def kick_spot(direction_rad: float = 0.0, side: str = LEFT, params: KickParams |
 def duration_s(params: KickParams | None = None, speed_mps: float | None = None) -> float:
     """Seconds from :meth:`Kick.start` to the walk taking over (at ``speed_mps``; default the fastest)."""
     p = params or load_kick()
-    total = sum(f["s"] for i, f in enumerate(p.frames) if i != p.swing)
     v = max_speed_mps(p) if speed_mps is None else speed_mps
-    return total + _cycles(p.swing_s(v)) * DT
+    return sum(_cycles(p.swing_s(v) if i == p.swing else f["s"]) for i, f in enumerate(p.frames)) * DT
 
 
 def max_speed_mps(params: KickParams | None = None) -> float:
@@ -456,11 +462,12 @@ def settle(sim, walk, yaw: float = 0.0, seconds: float = 2.0):
 
 
 def trial(sim, walk, kick: Kick, side: str = LEFT, speed_mps: float | None = None, seed: int = 0,
-          direction_rad: float = 0.0, hold_s: float = 1.5, roll_s: float = 10.0, perturb: bool = True) -> dict:
+          direction_rad: float = 0.0, hold_s: float = 1.5, roll_s: float = 10.0, perturb: bool = True,
+          offset_m: tuple[float, float] = (0.0, 0.0)) -> dict:
     """One kick in the offline model (:class:`services.motion.offline.OfflineT1`).
 
     The T1 is beamed with a seeded yaw of ±3 deg, stands 2 s in the walk, the ball is put at
-    :func:`kick_spot` (±2 cm, seeded) in the robot's frame, the kick plays and the walk stands
+    :func:`kick_spot` (±2 cm, seeded; plus ``offset_m``, x and y in m) in the robot's frame, the kick plays and the walk stands
     ``hold_s`` after it; the ball then rolls until it stops (or ``roll_s``). Returns ``launch_mps``
     (the ball's top horizontal speed), ``distance_m`` (ball start to rest), ``direction_err_deg``
     (ball's travel against the heading turned by ``direction_rad``), ``fell`` (torso z axis over
@@ -478,8 +485,8 @@ def trial(sim, walk, kick: Kick, side: str = LEFT, speed_mps: float | None = Non
     pos, quat = sim.torso_pose()
     heading = yaw_of_quaternion(quat)
     bx, by = kick_spot(direction_rad, side, kick.p, kick.walk)
-    bx += dxy[0]
-    by += dxy[1]
+    bx += dxy[0] + offset_m[0]
+    by += dxy[1] + offset_m[1]
     c, s_ = math.cos(heading), math.sin(heading)
     r = ball_radius()
     b0 = np.array([pos[0] + c * bx - s_ * by, pos[1] + s_ * bx + c * by])
