@@ -780,6 +780,8 @@ def build_summary(
                 "getups": int(sum(st.gauges.get("motion_getups", 0.0) for st in io)),
                 "getups_done": int(sum(st.gauges.get("motion_getups_done", 0.0) for st in io)),
                 "kicks": int(sum(st.gauges.get("motion_kicks", 0.0) for st in io)),
+                # the server set a robot's joints to 0 (the referee's drop at the touchline after 15 s on the ground)
+                "drops": int(sum(st.gauges.get("motion_drops", 0.0) for st in io)),
                 # from the server's truth: falls, the lying share, falls per player-minute, metres walked
                 **mon.evaluator.motion_summary(side),
             }

@@ -151,3 +151,37 @@ def test_the_motion_core_detects_a_fall_and_gets_up_by_itself(offline):
     assert core.state == "getup"
     core.restart(beamed=True)
     assert core.state == "walk"
+
+
+def test_the_core_notices_the_server_resetting_its_joints(offline):
+    """rcssservermj's drop_at (the referee's penalty of a robot too long on the ground) stands the robot up
+    with every joint at 0: a get-up in progress ends and the walk starts from the zero joints."""
+    from services.motion.core import MotionCore
+    from services.motion.getup import lay_down
+    from shared.robots import T1
+    from shared.schemas import AgentId, Percept
+
+    sim, _, _ = offline
+    core = MotionCore(T1)
+    joint_of = dict(zip(T1.actuators, T1.joints))
+    names = [joint_of[a] for a in sim.actuators]
+    agent = AgentId("Offline", 1, "left")
+
+    def percept(obs, k):
+        return Percept(agent, k, k * 0.02, 0.0, "PlayOn", joints_rad={n: math.radians(v) for n, v in zip(names, obs.q_deg)},
+                       gyro_dps=tuple(obs.gyro_dps), acc_mps2=tuple(obs.acc))
+
+    obs = lay_down(sim, FRONT, seed=9)
+    k = 0
+    while core.state != "getup" and k < 200:
+        text = core.step(percept(obs, k), None, (0.0, 0.0))
+        obs = sim.cycle(np.array([[float(v) for v in part.split()[1:]] for part in text.strip("()").split(")(")]))
+        k += 1
+    for _ in range(10):  # into the get-up
+        text = core.step(percept(obs, k), None, (0.0, 0.0))
+        obs = sim.cycle(np.array([[float(v) for v in part.split()[1:]] for part in text.strip("()").split(")(")]))
+        k += 1
+    assert core.state == "getup"
+    obs = sim.reset(2.0, -21.0, math.pi / 2)  # the referee's drop: upright, every joint at 0
+    core.step(percept(obs, k), None, (0.0, 0.0))
+    assert core.drops == 1 and core.state == "walk"

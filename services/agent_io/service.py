@@ -316,6 +316,7 @@ class AgentIOService(Service):
                 self.gauges["motion_getups_done"] = float(motion.getups_done)
                 self.gauges["motion_fallen"] = 1.0 if motion.state in ("fallen", "getup") else 0.0
                 self.gauges["motion_kicks"] = float(motion.kicks)
+                self.gauges["motion_drops"] = float(motion.drops)
             elif motion is None:
                 posture = mujoco_effectors.standing_command(T1, *self._head_target)
             parts = [posture]

@@ -38,6 +38,9 @@ __all__ = ["MotionCore", "encode", "STILL_DPS"]
 
 #: a lying torso that turns slower than this (deg/s, gyro norm) has come to rest
 STILL_DPS = 40.0
+#: joints within this of 0 (deg) after a cycle with one beyond MOVED_DEG: the server reset them
+ZERO_DEG = 0.5
+MOVED_DEG = 10.0
 _UPRIGHT_COS = math.cos(LYING_TILT_RAD)
 
 
@@ -88,8 +91,10 @@ class MotionCore:
             self.kick = Kick(self.walk, load_kick())
         except (FileNotFoundError, ValueError, KeyError) as exc:
             self.kick_error = f"no kick: {exc}"
-        #: kicks played (started)
+        #: kicks played (started); the server's drops seen (every joint set to 0 from one cycle to the next)
         self.kicks = 0
+        self.drops = 0
+        self._q_prev_max = 0.0
         self.attitude = AttitudeFilter()
         #: falls seen (upright -> lying), get-ups started, get-ups that ended upright
         self.falls = 0
@@ -149,6 +154,11 @@ class MotionCore:
         for i, j in enumerate(self._joints):
             q[i] = math.degrees(joints.get(j, 0.0))
         gyro = percept.gyro_dps
+        if self._dropped(q):
+            # the server put the robot down upright with every joint at 0 (the referee's drop of a robot
+            # too long on the ground, a beam by a trainer): whatever was playing is over
+            self.restart(beamed=True)
+            self.drops += 1
         self.attitude.update(percept.server_time_s, gyro, percept.acc_mps2)
         cmd = self._getup_step(q, gyro)
         if cmd is None:
@@ -221,3 +231,11 @@ class MotionCore:
         self.kicks += 1
         k.start(kick_foot if kick_foot in ("left", "right") else "left", float(kick[0]), q_deg)
         return k.step(np.radians(np.asarray(gyro_dps, dtype=float)))
+
+    def _dropped(self, q_deg: np.ndarray) -> bool:
+        """Every joint within ``ZERO_DEG`` of 0 while one was beyond ``MOVED_DEG`` in the cycle before: the server
+        has reset the joints (rcssservermj's ``drop_at``: a beam, the referee's penalty). No motion of ours
+        passes through all-zero joints: the stance bends the knees by 81 deg."""
+        now = float(np.max(np.abs(q_deg)))
+        before, self._q_prev_max = self._q_prev_max, now
+        return now < ZERO_DEG and before > MOVED_DEG
