@@ -54,6 +54,10 @@ vision stage per vision frame). The agent's action is applied to the world
 (walk, kick, head, get-up; beams when the referee allows them, and told to
 its localizer as the service does), so it plays as it would in a game.
 
+Before the first cycle the compiled kernels are loaded and the objects alive
+then are frozen out of the garbage collector's full passes, as the services
+do when they start (:func:`shared.service.run_services`).
+
 Accuracy over the cycles from ``WARMUP_CYCLES`` on: ``localization.rmse_m``
 (ground position) and ``heading_rmse_deg`` against the body's true pose;
 ``ball.rmse_m`` the tracked ball against the true ball (team frame), over the
@@ -64,6 +68,7 @@ a function of the arguments: the same seed gives the same accuracy figures.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import platform
@@ -280,6 +285,10 @@ def run_benchmark(seed: int = 0, cycles: int = 1500, side: str = "left", unum: i
         for s in ("left", "right") for u in range(1, PLAYERS + 1) if (s, u) != (side, unum)
     ]
     rules = ChannelRules()
+    # as the services do once started (shared.service.run_services): what lives for the whole run is
+    # kept out of the collector's full passes
+    gc.collect()
+    gc.freeze()
     listeners = [Listener(TEAM_NAMES[s], u, s) for s in ("left", "right") for u in range(1, PLAYERS + 1)]
     pending: dict[tuple[str, int], list[Hear]] = {}
     pose_err, heading_err, ball_err = [], [], []
@@ -320,6 +329,7 @@ def run_benchmark(seed: int = 0, cycles: int = 1500, side: str = "left", unum: i
         events = world.step(CYCLE_S)
         referee.step(CYCLE_S, events)
 
+    gc.unfreeze()
     cpu = me.cycle_ms
     result = {
         "cpu_ms_per_cycle": {

@@ -32,6 +32,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import gc
 import json
 import logging
 import os
@@ -482,6 +483,11 @@ async def run_services(
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, stop.set)
     session = zenoh.open(zenoh_config(zenoh_settings))
+    # Everything imported and built so far lives as long as the process: out of the collector's
+    # sight, a full collection scans only what the services make (about 40 ms less per collection,
+    # two late cycles otherwise).
+    gc.collect()
+    gc.freeze()
     try:
 
         async def watch_stop() -> None:
@@ -513,4 +519,5 @@ async def run_services(
             for sig in (signal.SIGINT, signal.SIGTERM):
                 with contextlib.suppress(Exception):
                     loop.remove_signal_handler(sig)
+        gc.unfreeze()  # a host process (a test) runs on with its objects collectable again
         session.close()
