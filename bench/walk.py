@@ -68,8 +68,9 @@ def torso_up_z(quat) -> float:
 class Bench:
     """One agent on the live server: ``cycle`` answers one perception with the motion core's commands."""
 
-    def __init__(self, reader, writer, monitor, motion) -> None:
+    def __init__(self, reader, writer, monitor, motion, agent: AgentId = AGENT) -> None:
         self.reader, self.writer, self.monitor, self.motion = reader, writer, monitor, motion
+        self.agent = agent
         self.cpu_s: list[float] = []
         self.percept = None
         self.pos = np.zeros(3)
@@ -80,7 +81,7 @@ class Bench:
         data = await asyncio.wait_for(read_frame(self.reader, MAX_FRAME), 60.0)
         if data is None:
             raise RuntimeError("rcssservermj closed the agent's connection")
-        parsed = parse_mujoco_perception(data, AGENT)
+        parsed = parse_mujoco_perception(data, self.agent)
         truth = parsed.truth or {}
         if "torso_xyz" not in truth or "torso_quat" not in truth:
             raise RuntimeError("rcssservermj sent a perception without the torso's truth")
@@ -109,7 +110,7 @@ class Bench:
     async def place(self, x: float, y: float, z: float, quat) -> None:
         """The monitor's move3d (a scene set-up, never part of a motion)."""
         cmd = "(agent (unum %d) (team %s) (move3d %.3f %.3f %.3f %.4f %.4f %.4f %.4f))" % (
-            AGENT.unum, TEAM, x, y, z, *quat)
+            self.agent.unum, self.agent.team, x, y, z, *quat)
         write_frame(self.monitor, cmd.encode("ascii"))
         await self.monitor.drain()
 

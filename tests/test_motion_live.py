@@ -48,34 +48,57 @@ def test_t1_walks_1_5_m_and_turns_90_degrees_on_the_server(tmp_path):
     assert turned >= 90.0, f"turned {turned:.0f} deg"
 
 
-def test_t1_laid_on_its_front_and_on_its_back_gets_up_on_the_server():
-    """The monitor lays the robot down (move3d, a scene set-up); the motion core notices the fall from its
-    IMU and gets up with its own joints within the rules' 15 s on the ground."""
+def test_t1_laid_down_is_noticed_and_walks_again_once_the_referee_stands_it_up():
+    """In PlayOn the monitor lays the robot on its front (move3d, a scene set-up); the motion core notices
+    the fall from its IMU and, its get-up being below the gate, lies flat and still, so that the
+    referee's 15 s ground rule stands it up at the touchline; the core then walks from the reset joints.
+    (A get-up good enough to play is measured by apollo3d bench walk, in BeforeKickOff.)"""
     import asyncio
 
-    from bench.walk import AGENT, TEAM, Bench, getup
+    from bench.walk import TEAM, Bench
     from services.motion.core import MotionCore
     from services.motion.live import open_monitor, sync_server
     from shared.framing import write_frame
+    from shared.schemas import AgentId
 
     async def session(aport, mport):
         monitor, mtask = await open_monitor(mport)
         reader, writer = await asyncio.open_connection("127.0.0.1", aport)
         try:
-            write_frame(writer, f"(init T1 {TEAM} {AGENT.unum})".encode())
+            field_player = AgentId(TEAM, 2, "left")  # a field player: the goalie may lie 30 s
+            write_frame(writer, f"(init T1 {TEAM} {field_player.unum})".encode())
             await writer.drain()
-            b = Bench(reader, writer, monitor, MotionCore())
+            core = MotionCore()
+            b = Bench(reader, writer, monitor, core, field_player)
             await b.read()
             await b.beam(-5.0, 0.0, 0.0, settle_s=2.0)
-            stand_z = float(b.pos[2])
-            rng = np.random.default_rng(3)
-            return {side: await getup(b, rng, side, 1, stand_z) for side in ("front", "back")}
+            write_frame(monitor, b"(dropBall)")  # play on (rcsssmj 0.2.1 ignores playMode)
+            await monitor.drain()
+            c, s = math.cos(math.pi / 4), math.sin(math.pi / 4)
+            await b.place(-5.0, 0.0, 0.25, (c, 0.0, s, 0.0))  # on its front
+            states, lowest, upright_after = set(), 1.0, None
+            for k in range(int(20.0 / 0.02)):
+                await b.cycle((0.2, 0.0, 0.0))
+                states.add(core.state)
+                if core.drops:
+                    if upright_after is None:
+                        upright_after = k
+                    if k - upright_after > 100:
+                        break
+                else:
+                    lowest = min(lowest, float(b.pos[2])) if k > 100 else lowest
+            return core, states, lowest, b
         finally:
             writer.close()
             monitor.close()
             mtask.cancel()
 
     with sync_server() as (aport, mport):
-        result = asyncio.run(session(aport, mport))
-    assert result["front"]["success_fraction"] == 1.0, result
-    assert result["back"]["success_fraction"] == 1.0, result
+        core, states, lowest, b = asyncio.run(session(aport, mport))
+    assert core.falls >= 1 and "fallen" in states
+    if core.getup.enabled("front"):
+        assert core.getups >= 1
+    else:
+        assert core.getups == 0 and lowest < 0.15  # flat: within the referee's ground rule
+        assert core.drops == 1, "the referee did not stand the robot up within 20 s"
+        assert not b.fallen and core.state == "walk"  # 2 s after the drop, walking on

@@ -20,7 +20,12 @@ accelerometer. Once the torso lies on its front or its back
 that side (:class:`services.motion.getup.GetUp`) whatever the action asks,
 then hands back to the walk from the joints it measures. A robot lying on
 its side waits until it rolls onto the front or the back. The action's
-``get_up`` is therefore implied: a fallen robot always gets up.
+``get_up`` is therefore implied. A get-up whose measured success is below
+``services.motion.getup.MIN_SUCCESS`` is not played: the robot lies still
+for the referee to stand it up at the touchline (``getups_skipped``).
+
+The server resetting every joint to 0 (a beam, the referee's drop) ends any
+motion in progress: the walk starts again from the zero joints.
 """
 
 from __future__ import annotations
@@ -38,9 +43,13 @@ __all__ = ["MotionCore", "encode", "STILL_DPS"]
 
 #: a lying torso that turns slower than this (deg/s, gyro norm) has come to rest
 STILL_DPS = 40.0
-#: joints within this of 0 (deg) after a cycle with one beyond MOVED_DEG: the server reset them
-ZERO_DEG = 0.5
+#: joints within this of 0 (deg) after a cycle with one beyond MOVED_DEG: the server reset them (the
+#: perception after rcssservermj's drop_at shows them up to 2 deg off, the PD targets already pulling)
+ZERO_DEG = 5.0
 MOVED_DEG = 10.0
+#: the gains of lying flat (N m/rad, N m s/rad): enough to straighten the legs, soft enough not to bounce
+FLAT_KP = 50.0
+FLAT_KD = 2.0
 _UPRIGHT_COS = math.cos(LYING_TILT_RAD)
 
 
@@ -100,7 +109,17 @@ class MotionCore:
         self.falls = 0
         self.getups = 0
         self.getups_done = 0
+        #: falls the core did not get up from because the motion is not good enough (MIN_SUCCESS)
+        self.getups_skipped = 0
+        #: lying flat: every joint at 0 but the arms along the body (the get-up's flat pose), soft
+        from services.motion.getup import keyframe_vector
+
+        self._flat = np.zeros((len(names), 5))
+        self._flat[:, 0] = keyframe_vector(names, {"sr": -75.0}, np.zeros(len(names)))
+        self._flat[:, 2] = FLAT_KP
+        self._flat[:, 3] = FLAT_KD
         self._upright = True
+        self._lying_flat = False
         self._still_s = 0.0
         self._q = np.zeros(len(names))
 
@@ -126,6 +145,7 @@ class MotionCore:
         self._restart = True
         self._beamed = beamed
         if beamed:
+            self._lying_flat = False
             self.getup.side = None
             if self.kick is not None:
                 self.kick.side = None
@@ -202,16 +222,32 @@ class MotionCore:
         if up[2] > _UPRIGHT_COS:
             if not self._upright:
                 self._upright = True
+                if self._lying_flat:
+                    self._lying_flat = False
+                    self._restart = True  # the walk goes on from the flat joints
             self._still_s = 0.0
             return None
         if self._upright:
             self._upright = False
             self.falls += 1
+        if self._lying_flat:
+            return self._flat  # until the referee (or a push) stands the robot up
         side = lying_side(up)
         rate = math.sqrt(gyro_dps[0] ** 2 + gyro_dps[1] ** 2 + gyro_dps[2] ** 2)
         self._still_s = self._still_s + 0.02 if side is not None and rate < STILL_DPS else 0.0
         if side is None or self._still_s < gu.p.settle_s:
             return None
+        if not gu.enabled(side):
+            # lie flat and still: the referee stands the robot up at the touchline once its torso has been
+            # below 0.15 m for 15 s (services.motion.getup, MIN_SUCCESS); the stance's bent legs would
+            # prop a robot lying on its front 0.21 m up
+            self.getups_skipped += 1
+            self._lying_flat = True
+            return self._flat
+        return self._start_getup(side, q_deg, gyro_dps)
+
+    def _start_getup(self, side: str, q_deg: np.ndarray, gyro_dps) -> np.ndarray:
+        gu = self.getup
         self.getups += 1
         gu.start(side, q_deg)
         return gu.step(gyro_dps, self.attitude.up)
@@ -235,7 +271,8 @@ class MotionCore:
     def _dropped(self, q_deg: np.ndarray) -> bool:
         """Every joint within ``ZERO_DEG`` of 0 while one was beyond ``MOVED_DEG`` in the cycle before: the server
         has reset the joints (rcssservermj's ``drop_at``: a beam, the referee's penalty). No motion of ours
-        passes through all-zero joints: the stance bends the knees by 81 deg."""
+        passes through all-zero joints: the stance bends the knees by 81 deg, lying flat keeps the arms
+        at 75 deg."""
         now = float(np.max(np.abs(q_deg)))
         before, self._q_prev_max = self._q_prev_max, now
         return now < ZERO_DEG and before > MOVED_DEG

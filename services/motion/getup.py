@@ -29,7 +29,13 @@ with little rotation before it starts a get-up, so a robot still tumbling
 does not start one from a pose it is about to leave.
 
 Parameters live in ``params/t1_getup.json`` with the command and seed that
-produced them (``scripts/tune_getup.py``).
+produced them (``scripts/tune_getup.py``), and with ``measured``: the success of
+each motion in the offline model on held-out falls. A motion that gets the robot
+up in fewer than ``MIN_SUCCESS`` of them is not played (:attr:`GetUp.enabled`):
+rcssservermj's referee stands a robot up at the touchline after 15 s with its
+torso on the ground (``ground_max_time``), but only while the torso lies below
+0.15 m; a failed attempt lifts it (the T1's keyframe get-ups so far end on hands
+and feet, 0.3 m up) and so keeps the robot out of the game for good.
 """
 
 from __future__ import annotations
@@ -69,6 +75,8 @@ BALANCE_KEYS = ("hp", "ap", "hp_rate", "ap_rate")
 SINGLE_JOINTS = {"waist": "te1", "head": "he2", "pan": "he1"}
 
 DEFAULT_FILE = Path(__file__).with_name("params") / "t1_getup.json"
+#: the least held-out success (fraction of offline falls) for a get-up to be played
+MIN_SUCCESS = 0.5
 
 
 def lying_side(up: tuple[float, float, float]) -> str | None:
@@ -115,6 +123,8 @@ class GetUpParams:
             self.kd = float(data.get("kd", 4.0))
             self.settle_s = float(data.get("settle_s", 0.3))
             self.balance = {k: float(data.get("balance", {}).get(k, 0.0)) for k in BALANCE_KEYS}
+            #: per side: {"trials": n, "success": k} on held-out offline falls (absent: never measured)
+            self.measured = {side: dict(v) for side, v in data.get("measured", {}).items()}
             self.frames = {side: [dict(f) for f in data["frames"][side]] for side in (FRONT, BACK)}
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"a get-up parameter file needs kp, kd and frames.front / frames.back keyframe lists ({exc})") from None
@@ -134,13 +144,20 @@ class GetUpParams:
         if self.kp <= 0.0 or self.kd < 0.0:
             raise ValueError(f"get-up gains must be kp > 0, kd >= 0; got {self.kp}, {self.kd}")
 
+    def success_fraction(self, side: str) -> float | None:
+        m = self.measured.get(side)
+        if not m or not m.get("trials"):
+            return None
+        return float(m["success"]) / float(m["trials"])
+
     def duration(self, side: str) -> float:
         """Seconds the motion from ``side`` takes (keyframes only; the walk's blend follows)."""
         front = sum(float(f["s"]) for f in self.frames[FRONT])
         return front if side == FRONT else front + sum(float(f["s"]) for f in self.frames[BACK])
 
     def to_dict(self) -> dict:
-        return {"kp": self.kp, "kd": self.kd, "settle_s": self.settle_s, "balance": dict(self.balance), "frames": self.frames}
+        return {"kp": self.kp, "kd": self.kd, "settle_s": self.settle_s, "balance": dict(self.balance),
+                "frames": self.frames, "measured": self.measured}
 
 
 def load_getup(path: Path | str | None = None) -> GetUpParams:
@@ -191,6 +208,11 @@ class GetUp:
     @property
     def active(self) -> bool:
         return self.side is not None
+
+    def enabled(self, side: str) -> bool:
+        """Whether the motion from ``side`` is played: its held-out success is at least ``MIN_SUCCESS``."""
+        f = self.p.success_fraction(side)
+        return f is not None and f >= MIN_SUCCESS
 
     def start(self, side: str, q_measured_deg: np.ndarray) -> None:
         if side not in self._targets:  # FRONT, BACK or ROLL
