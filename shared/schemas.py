@@ -269,6 +269,8 @@ class Action(Message):
     ``head``: target (pan rad, positive left; tilt rad, positive up).
     ``beam``: (x m, y m, theta rad) in the team frame, before kick-off only.
     ``get_up``: start the get-up motion when fallen.
+    ``kick_foot``: the leg that kicks, "left" or "right" (None: the motion's choice), where the robot
+    kicks with a foot (the T1 on rcssservermj; the embedded server kicks from the body's centre).
     """
 
     KIND: ClassVar[str] = "action"
@@ -279,6 +281,11 @@ class Action(Message):
     head: Optional[tuple[float, float]] = None
     beam: Optional[tuple[float, float, float]] = None
     get_up: bool = False
+    kick_foot: Optional[str] = None
+
+    def __post_init__(self) -> None:
+        if self.kick_foot not in (None, "left", "right"):
+            raise SchemaError(f"kick_foot must be 'left', 'right' or null, got {self.kick_foot!r}", "kick_foot")
 
 
 # --- team channel -------------------------------------------------------------

@@ -96,3 +96,13 @@ def test_nested_error_path_names_the_list_index():
 def test_expected_kind_is_enforced():
     with pytest.raises(SchemaError, match="expected a 'pose' message"):
         decode(full_percept().encode(), Pose)
+
+
+def test_an_action_names_its_kicking_foot_or_none_and_an_old_action_reads_as_none():
+    from shared.schemas import Action, AgentId, SchemaError, decode
+
+    a = Action(AgentId("A", 2), 10, kick=(4.0, 0.1), kick_foot="right")
+    assert decode(a.encode()) == a
+    with pytest.raises(SchemaError, match="kick_foot"):
+        Action(AgentId("A", 2), 10, kick_foot="middle")
+    assert Action(AgentId("A", 2), 10).kick_foot is None

@@ -308,7 +308,7 @@ class AgentIOService(Service):
                 posture = motion.step(
                     percept, action.walk if action is not None else None, self._head_target,
                     kick=action.kick if action is not None else None,
-                    kick_foot=getattr(action, "kick_foot", None) if action is not None else None,
+                    kick_foot=action.kick_foot if action is not None else None,
                 )
                 self.gauges["motion_ms"] = 1e3 * motion.last_cpu_s
                 self.gauges["motion_falls"] = float(motion.falls)
