@@ -25,7 +25,8 @@ from dataclasses import MISSING, dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["MotionProfile", "load_profile", "profile_path", "behaviour_limits", "world_overrides", "PROFILE_DIR"]
+__all__ = ["MotionProfile", "load_profile", "profile_path", "behaviour_limits", "hero_kick", "world_overrides",
+           "PROFILE_DIR"]
 
 PROFILE_DIR = Path(__file__).with_name("profiles")
 
@@ -48,6 +49,10 @@ class MotionProfile:
     kick_max_speed_mps: float | None = None
     kick_distance_m: float | None = None
     kick_duration_s: float | None = None
+    #: where the ball must lie for a straight kick with the left foot (x forward, y left of the torso's floor
+    #: point, m; the right foot's is mirrored), and the seconds from the kick's start to the foot meeting it
+    kick_spot_m: tuple[float, float] | None = None
+    kick_contact_s: float | None = None
     #: how the figures were measured (command, date, commit, seed)
     measured_by: dict | None = None
 
@@ -56,7 +61,13 @@ class MotionProfile:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
                 raise ValueError(f"motion profile of {self.robot!r}: {name} must be a positive number, got {v!r}")
-        for name in ("getup_front_s", "getup_back_s", "kick_max_speed_mps", "kick_distance_m", "kick_duration_s"):
+        if self.kick_spot_m is not None:
+            spot = tuple(self.kick_spot_m)
+            if len(spot) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in spot) or spot[0] <= 0.0:
+                raise ValueError(f"motion profile of {self.robot!r}: kick_spot_m must be [x > 0, y] in metres, got {self.kick_spot_m!r}")
+            object.__setattr__(self, "kick_spot_m", (float(spot[0]), float(spot[1])))
+        for name in ("getup_front_s", "getup_back_s", "kick_max_speed_mps", "kick_distance_m", "kick_duration_s",
+                     "kick_contact_s"):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
                 raise ValueError(f"motion profile of {self.robot!r}: {name} must be a positive number or null, got {v!r}")
@@ -102,6 +113,34 @@ def load_profile(robot: str) -> MotionProfile | None:
 def behaviour_limits(profile: MotionProfile) -> dict[str, float]:
     """The coordinator's walk limits (:class:`services.coordinator.skeleton_behaviour.BehaviourParams`)."""
     return {"max_speed": profile.forward_mps, "max_turn": profile.turn_rps}
+
+
+#: the kick window's half size about the kick spot (m): the walk stops within a few centimetres of where
+#: it was sent, and a ball hit this far off the foot's centre still goes (the kick's offline trials
+#: perturb it by 2 cm)
+KICK_WINDOW_M = 0.04
+#: the most the body may face away from the aim for a straight kick (rad): the kick's direction target
+KICK_FACING_RAD = math.radians(8.0)
+
+
+def hero_kick(profile: MotionProfile, kick_speed_mps: float) -> dict[str, float]:
+    """The Hero's kick parameters (:class:`services.coordinator.hero_behaviour.HeroParams`) for this robot's
+    measured kick; empty without one."""
+    if profile.kick_spot_m is None or profile.kick_max_speed_mps is None:
+        return {}
+    x, y = profile.kick_spot_m
+    out = {
+        "approach_behind_m": x,
+        "kick_reach_min_m": x - KICK_WINDOW_M,
+        "kick_reach_max_m": x + KICK_WINDOW_M,
+        "kick_lateral_m": KICK_WINDOW_M,
+        "kick_foot_offset_m": abs(y),
+        "kick_max_angle_rad": KICK_FACING_RAD,
+        "kick_speed_mps": min(kick_speed_mps, profile.kick_max_speed_mps),
+    }
+    if profile.kick_contact_s is not None:
+        out["kick_windup_s"] = profile.kick_contact_s
+    return out
 
 
 def world_overrides(profile: MotionProfile) -> dict[str, float]:

@@ -197,6 +197,9 @@ class HeroParams:
     kick_speed_mps: float = 6.0
     kick_windup_s: float = 0.2
     kick_max_ball_speed_mps: float = 2.0
+    #: a kick with a foot: the ball lies this far beside the body axis, in front of the kicking foot (m;
+    #: 0: the body's centre kicks, as in the embedded world; the T1's from its measured motion profile)
+    kick_foot_offset_m: float = 0.0
     #: within this distance of the goal the Hero always shoots (at :func:`shot_target`)
     shoot_range_m: float = 4.0
     #: between shoot_range_m and this distance of the goal it dribbles on instead of kicking
@@ -586,7 +589,8 @@ def hero_action(
     aim_now = math.atan2(target[1] - at_foot[1], target[0] - at_foot[0])
     rel_x, rel_y = _body(pose, *at_foot)
     kick_dir = wrap_angle(aim_now - pose.theta)
-    in_window = p.kick_reach_min_m < rel_x < p.kick_reach_max_m and abs(rel_y) < p.kick_lateral_m
+    in_window = p.kick_reach_min_m < rel_x < p.kick_reach_max_m and abs(abs(rel_y) - p.kick_foot_offset_m) < p.kick_lateral_m
+    foot = ("left" if rel_y >= 0.0 else "right") if p.kick_foot_offset_m > 0.0 else None
     to_goal = math.hypot(gx - at_foot[0], at_foot[1])
     blocked = to_goal > p.shoot_range_m and (to_goal < p.dribble_range_m or lane_blocked(
         at_foot, aim_now, opponents, p.kick_lane_length_m, p.kick_lane_half_width_m))
@@ -596,20 +600,22 @@ def hero_action(
         # A shot, or a long kick at the goal: a pass beats the long one when the other side would collect it.
         if to_goal <= p.dribble_range_m or not _kick_lost(at_foot, aim_now, p.kick_speed_mps / p.ball_decay_per_s,
                                                          teammates, opponents):
-            return Action(agent, cycle, kick=(p.kick_speed_mps, kick_dir), walk=(0.0, 0.0, 0.0), head=head)
+            return Action(agent, cycle, kick=(p.kick_speed_mps, kick_dir), walk=(0.0, 0.0, 0.0), head=head,
+                          kick_foot=foot)
     if kickable and (blocked or abs(kick_dir) < p.kick_max_angle_rad):
         pas = pass_option(field, at_foot, pose.theta, teammates, opponents,
                           p.pass_min_gain_pressed_m if pressed else p.pass_min_gain_m, p)
         if pas is not None:
             return Action(agent, cycle, kick=(pas[0], wrap_angle(pas[1] - pose.theta)), walk=(0.0, 0.0, 0.0),
-                          head=head)
+                          head=head, kick_foot=foot)
         if not blocked:  # the long kick, after all: nobody to pass to
-            return Action(agent, cycle, kick=(p.kick_speed_mps, kick_dir), walk=(0.0, 0.0, 0.0), head=head)
+            return Action(agent, cycle, kick=(p.kick_speed_mps, kick_dir), walk=(0.0, 0.0, 0.0), head=head,
+                          kick_foot=foot)
     if kickable and blocked and pressed:
         escape = escape_direction(field, at_foot, aim_now, pose.theta, opponents, p)
         if escape is not None:
             return Action(agent, cycle, kick=(p.kick_speed_mps, wrap_angle(escape - pose.theta)),
-                          walk=(0.0, 0.0, 0.0), head=head)
+                          walk=(0.0, 0.0, 0.0), head=head, kick_foot=foot)
 
     # Where to meet the ball, and the line from there to the goal.
     bx, by = intercept_point((pose.x, pose.y), ball, ball_velocity, b.max_speed, p)
@@ -658,7 +664,10 @@ def hero_action(
         k = r / math.sqrt(2.0)
         wx, wy = bx + k * (nx - ux), by + k * (ny - uy)
     else:
-        wx, wy = bx - p.approach_behind_m * ux, by - p.approach_behind_m * uy
+        # behind the ball, beside the aim line by the foot's offset on the player's side: the ball comes
+        # to lie in front of the foot nearer the line
+        f = p.kick_foot_offset_m * side
+        wx, wy = bx - p.approach_behind_m * ux - f * uy, by - p.approach_behind_m * uy + f * ux
         if math.hypot(wx - pose.x, wy - pose.y) < 1.0:
             return Action(agent, cycle, walk=_close_in(pose, wx, wy, aim, b, p.approach_gain_per_s), head=head)
     velocities = None

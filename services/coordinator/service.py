@@ -75,17 +75,21 @@ class CoordinatorSettings:
             raise ValueError(f"profile must be one of {', '.join(PROFILES)}, not {self.profile!r}")
 
 
-def _capped_by_profile(params: BehaviourParams, robot: str) -> BehaviourParams:
-    """``params`` with the walk limits no faster than ``robot``'s measured motion profile (none: unchanged)."""
+def tactics_for_profile(tactics: TacticsParams, robot: str) -> TacticsParams:
+    """``tactics`` planned for ``robot``'s measured motion profile (shared.motion_profile): the walk no
+    faster than it measured, the Hero's kick window at its kick's ball spot; no profile: unchanged."""
     if not robot:
-        return params
-    from shared.motion_profile import behaviour_limits, load_profile
+        return tactics
+    from shared.motion_profile import behaviour_limits, hero_kick, load_profile
 
     profile = load_profile(robot)
     if profile is None:
-        return params
+        return tactics
+    b = tactics.behaviour
     limits = behaviour_limits(profile)
-    return dataclasses.replace(params, **{k: min(getattr(params, k), v) for k, v in limits.items()})
+    behaviour = dataclasses.replace(b, **{k: min(getattr(b, k), v) for k, v in limits.items()})
+    hero = dataclasses.replace(tactics.hero, **hero_kick(profile, tactics.hero.kick_speed_mps))
+    return dataclasses.replace(tactics, behaviour=behaviour, hero=hero)
 
 
 class CoordinatorService(Service):
@@ -96,7 +100,8 @@ class CoordinatorService(Service):
         self.settings = settings
         self.platform = platform_by_name(settings.platform)
         self.field = self.platform.field_model(settings.field)
-        self.params: BehaviourParams = _capped_by_profile(settings.tactics.behaviour, self.platform.motion_profile)
+        self.tactics = tactics_for_profile(settings.tactics, self.platform.motion_profile)
+        self.params: BehaviourParams = self.tactics.behaviour
         self._poses: ByCycle[Pose] = ByCycle()
         self._worlds: ByCycle[WorldModel] = ByCycle()
         self._last_beam_cycle: int | None = None
@@ -179,7 +184,7 @@ class CoordinatorService(Service):
             players = self.settings.players or None
             self._tactician = Tactician(
                 percept.agent, self.field.in_team_frame(percept.agent.side), players, Profile(self.settings.profile),
-                dataclasses.replace(self.settings.tactics, behaviour=self.params),
+                self.tactics,
             )
         return self._tactician
 
