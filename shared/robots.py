@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["JointTarget", "RobotModel", "NAO", "T1", "robot_by_name"]
+__all__ = ["JointTarget", "RobotModel", "NAO", "T1", "robot_by_name", "JointReset"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -230,3 +230,29 @@ def robot_by_name(name: str) -> RobotModel:
         return _ROBOTS[name]
     except KeyError:
         raise ValueError(f"unknown robot {name!r}; known: {', '.join(sorted(_ROBOTS))}") from None
+
+
+#: joints within this of 0 (rad) after a percept with one beyond JOINT_MOVED_RAD: the server reset them
+#: (rcssservermj's drop_at: a beam, the referee's penalty; the perception after it shows them up to 2 deg
+#: off, the PD targets already pulling)
+JOINT_ZERO_RAD = math.radians(5.0)
+JOINT_MOVED_RAD = math.radians(10.0)
+
+
+class JointReset:
+    """Notices the server setting every joint to 0 from one percept to the next.
+
+    rcssservermj's ``drop_at`` (the beam, and the referee's penalty that stands a robot up at the
+    touchline after 15 s on the ground) puts the robot down upright with every joint at 0. No motion of
+    ours passes through all-zero joints (the T1's stance bends the knees by 81 deg, lying flat keeps the
+    arms at 75 deg), so that percept tells the motion core to end what it plays and the localizer that
+    the robot may be elsewhere."""
+
+    def __init__(self) -> None:
+        self._before = 0.0
+
+    def update(self, joints_rad) -> bool:
+        """Feed one percept's joint angles (rad, any iterable); True when they were just reset."""
+        now = max((abs(v) for v in joints_rad), default=0.0)
+        before, self._before = self._before, now
+        return now < JOINT_ZERO_RAD and before > JOINT_MOVED_RAD

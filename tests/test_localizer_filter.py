@@ -296,3 +296,28 @@ def test_a_lines_only_view_after_an_unseen_push_does_not_flip_to_the_mirror(pena
 def test_bad_recovery_and_contact_settings_are_refused(make, match):
     with pytest.raises(LocalizerError, match=match):
         make()
+
+
+def test_the_server_standing_the_robot_up_elsewhere_is_a_kidnap_found_at_once():
+    """rcssservermj's referee stands a robot that lay 15 s at the touchline with every joint at 0: the attitude
+    restarts from the accelerometer at once (the gyroscope saw no turn) and the next frames find the new pose."""
+    rng = np.random.default_rng(5)
+    loc = Localizer(FIELD, "left", seed=1)
+    here, there = (-3.0, 1.0, 0.3), (2.0, -9.5, math.pi / 2)
+    run_static(loc, here, rng, frames=15)
+    bent = {"hj1": 0.0, "hj2": 0.0, "llj1": 0.6, "rlj1": 0.6}
+
+    def p(cycle, joints, acc, vision=None):
+        return Percept(AgentId("T", 2), cycle, cycle * 0.02, cycle * 0.02, "PlayOn", joints_rad=joints, acc_mps2=acc,
+                       vision=vision)
+
+    for k in range(45, 120):  # lying on its back, no frames used
+        loc.update(p(k, bent, (9.81, 0.0, 0.0)))
+    assert loc._lying()
+    cycle = 120
+    est = loc.update(p(cycle, {"hj1": 0.0, "hj2": 0.0, "llj1": 0.0, "rlj1": 0.0}, (0.0, 0.0, 9.81)))
+    assert not loc._lying()  # at once, not after the accelerometer's quiet samples
+    for k in range(1, 30):
+        vision = simulate_vision(FIELD, there, rng) if k % 3 == 0 else None
+        est = loc.update(p(cycle + k, bent, (0.0, 0.0, 9.81), vision))
+    assert errors(est, there)[0] < 0.1

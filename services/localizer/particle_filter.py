@@ -75,7 +75,7 @@ from shared.field import SIMSPARK_FIELD, FieldModel
 from shared.attitude import LYING_TILT_RAD, AttitudeFilter
 from shared.platform import Platform
 from shared.geometry import camera_from_joints, camera_in_body, torso_rotation, torso_tilt_from_acc
-from shared.robots import NAO, RobotModel
+from shared.robots import NAO, JointReset, RobotModel
 from shared.schemas import Percept
 from services.localizer.motion import (
     MotionNoise,
@@ -120,6 +120,11 @@ __all__ = [
 
 class LocalizerError(ValueError):
     """A call the localizer cannot honour (bad parameters, a pose that is not finite)."""
+
+
+#: the server resets the joints in the physics step of a beam, shown one or two percepts after it: a
+#: joint reset this soon after our own beam is the beam's, not a kidnap
+BEAM_RESET_PERCEPTS = 5
 
 
 def _wrap(a):
@@ -367,6 +372,9 @@ class Localizer:
         self._prev_joints: dict[str, float] = {}
         self._prev_time: Optional[float] = None
         self._play_mode: Optional[str] = None
+        self._joint_reset = JointReset()
+        #: percepts since our own last beam (whose joint reset is not a kidnap)
+        self._since_beam = BEAM_RESET_PERCEPTS + 1
         self._fallen = False
         #: server time (s) a robot was last seen within contact_distance_m (None: never)
         self._contact_seen_s: Optional[float] = None
@@ -408,7 +416,7 @@ class Localizer:
         return self._estimate
 
     def reset_global(self) -> None:
-        """Forget the pose: particles uniform over the field (grown by 1 m); the next frame resets from the view."""
+        """Forget the pose: particles uniform over the field and its border; the next frame resets from the view."""
         self._scatter()
         self._hypotheses.clear()
         self._dz = (0.0, self.params.dz_prior_sd**2)
@@ -419,10 +427,11 @@ class Localizer:
         self._estimate = None
 
     def _scatter(self) -> None:
-        """All particles (the full budget) uniform over the field grown by 1 m, any heading."""
+        """All particles (the full budget) uniform over the field, its border (``FieldModel.margin``: the
+        referee stands robots up out there, at its outer edge) and 1 m beyond, any heading."""
         n = self._max_particles()
-        hl = self.field_team.half_length + 1.0
-        hw = self.field_team.half_width + 1.0
+        hl = self.field_team.half_length + self.field_team.margin + 1.0
+        hw = self.field_team.half_width + self.field_team.margin + 1.0
         self._particles = np.column_stack(
             (self.rng.uniform(-hl, hl, n), self.rng.uniform(-hw, hw, n), self.rng.uniform(-np.pi, np.pi, n))
         )
@@ -437,6 +446,7 @@ class Localizer:
             raise LocalizerError(f"beam pose must be finite, got {(x, y, theta)}")
         p = self.params
         self._start_around(x, y, theta, p.beam_xy_half_range, p.beam_theta_half_range)
+        self._since_beam = 0
 
     def start_near(self, x: float, y: float, theta: float, xy_half_range: float, theta_half_range: float) -> None:
         """Start from a pose known only roughly: (x m, y m, theta rad) of the team frame, +- the half ranges.
@@ -579,7 +589,17 @@ class Localizer:
         return self._attitude.up[2] < math.cos(self.params.fallen_tilt)
 
     def _watch_events(self, percept: Percept) -> None:
-        """Play-mode changes may come with a repositioning (suspect a kidnap); a fall widens the estimate."""
+        """Play-mode changes may come with a repositioning (suspect a kidnap); a fall widens the estimate;
+        the server resetting every joint after no beam of ours is a kidnap (the referee stood the robot up
+        at the touchline): the pose is forgotten, the next frames find it."""
+        if self._joint_reset.update(percept.joints_rad.values()):
+            # the robot stands upright where it was put: the attitude starts again from the accelerometer
+            # (the gyroscope saw no turn; waiting for its quiet samples kept a dropped robot "lying" 0.9 s)
+            self._attitude.reset()
+            self._attitude.update(percept.server_time_s, percept.gyro_dps, percept.acc_mps2)
+            if self._since_beam > BEAM_RESET_PERCEPTS:
+                self._suspect = True
+        self._since_beam += 1
         if self._play_mode is not None and percept.play_mode != self._play_mode:
             self._suspect = True
         self._play_mode = percept.play_mode

@@ -121,8 +121,9 @@ def _positions_from_lines(
     ys_field, xs_field = _axis_lines(field_team, tol)
     tx = (xs_field[None, :] - rotated[along_y, :, 0].mean(axis=1)[:, None]).ravel()
     ty = (ys_field[None, :] - rotated[along_x, :, 1].mean(axis=1)[:, None]).ravel()
-    hl = field_team.half_length + 1.0
-    hw = field_team.half_width + 1.0
+    # the field, its border (the referee stands robots up at its outer edge) and 1 m beyond
+    hl = field_team.half_length + field_team.margin + 1.0
+    hw = field_team.half_width + field_team.margin + 1.0
     tx = tx[np.abs(tx) <= hl]
     ty = ty[np.abs(ty) <= hw]
     if len(tx) == 0 and len(ty) == 0:

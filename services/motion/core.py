@@ -36,17 +36,13 @@ import time
 import numpy as np
 
 from shared.attitude import AttitudeFilter, LYING_TILT_RAD
-from shared.robots import T1, RobotModel
+from shared.robots import T1, JointReset, RobotModel
 from shared.schemas import Percept
 
 __all__ = ["MotionCore", "encode", "STILL_DPS"]
 
 #: a lying torso that turns slower than this (deg/s, gyro norm) has come to rest
 STILL_DPS = 40.0
-#: joints within this of 0 (deg) after a cycle with one beyond MOVED_DEG: the server reset them (the
-#: perception after rcssservermj's drop_at shows them up to 2 deg off, the PD targets already pulling)
-ZERO_DEG = 5.0
-MOVED_DEG = 10.0
 #: the gains of lying flat (N m/rad, N m s/rad): enough to straighten the legs, soft enough not to bounce
 FLAT_KP = 50.0
 FLAT_KD = 2.0
@@ -103,7 +99,7 @@ class MotionCore:
         #: kicks played (started); the server's drops seen (every joint set to 0 from one cycle to the next)
         self.kicks = 0
         self.drops = 0
-        self._q_prev_max = 0.0
+        self._reset = JointReset()
         self.attitude = AttitudeFilter()
         #: falls seen (upright -> lying), get-ups started, get-ups that ended upright
         self.falls = 0
@@ -174,7 +170,7 @@ class MotionCore:
         for i, j in enumerate(self._joints):
             q[i] = math.degrees(joints.get(j, 0.0))
         gyro = percept.gyro_dps
-        if self._dropped(q):
+        if self._reset.update(joints.values()):
             # the server put the robot down upright with every joint at 0 (the referee's drop of a robot
             # too long on the ground, a beam by a trainer): whatever was playing is over
             self.restart(beamed=True)
@@ -267,12 +263,3 @@ class MotionCore:
         self.kicks += 1
         k.start(kick_foot if kick_foot in ("left", "right") else "left", float(kick[0]), q_deg)
         return k.step(np.radians(np.asarray(gyro_dps, dtype=float)))
-
-    def _dropped(self, q_deg: np.ndarray) -> bool:
-        """Every joint within ``ZERO_DEG`` of 0 while one was beyond ``MOVED_DEG`` in the cycle before: the server
-        has reset the joints (rcssservermj's ``drop_at``: a beam, the referee's penalty). No motion of ours
-        passes through all-zero joints: the stance bends the knees by 81 deg, lying flat keeps the arms
-        at 75 deg."""
-        now = float(np.max(np.abs(q_deg)))
-        before, self._q_prev_max = self._q_prev_max, now
-        return now < ZERO_DEG and before > MOVED_DEG
