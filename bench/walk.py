@@ -28,7 +28,12 @@ motion succeed:
   success when the torso stands (within 25 deg of vertical, 85 % of its
   standing height) for 1 s within the rules' 15 s; ``median_s`` from the
   placement to standing;
-* ``kick``: ``null`` with ``unavailable`` while the motion core has no kick.
+* ``kick``: a still ball placed by the monitor 1.5-2.5 m ahead of a beamed robot; the robot walks in
+  with the coordinator's ``walk_to`` (truth pose and ball) to where the ball lies at its left foot's
+  kick spot facing the aim (the beam's heading), then asks the motion core for its fastest kick;
+  ``distance_m`` the median roll until the ball stops (10 s at most), ``direction_error_deg`` the
+  median angle between the roll and the aim; a success rolls at least 2 m within 20 deg of the aim
+  with the robot still up. ``null`` (with ``kick_unavailable``) while the motion core has no kick.
 
 A fall is a torso that tilts more than 45 deg from vertical (the localizer's
 ``LYING_TILT_RAD``) or sinks below 0.35 m.
@@ -90,9 +95,9 @@ class Bench:
         self.quat = np.asarray(truth["torso_quat"], dtype=float)
         self.time_s = self.percept.server_time_s
 
-    async def cycle(self, walk=(0.0, 0.0, 0.0), extra: str = "") -> None:
-        """Answer the last perception (walk command, extra effectors), then read the next."""
-        text = self.motion.step(self.percept, walk, (0.0, 0.0))
+    async def cycle(self, walk=(0.0, 0.0, 0.0), extra: str = "", kick=None, kick_foot=None) -> None:
+        """Answer the last perception (walk command, kick, extra effectors), then read the next."""
+        text = self.motion.step(self.percept, walk, (0.0, 0.0), kick=kick, kick_foot=kick_foot)
         self.cpu_s.append(self.motion.last_cpu_s)
         write_frame(self.writer, (text + extra).encode("ascii"))
         await self.writer.drain()
@@ -244,6 +249,81 @@ async def goto(b: Bench, rng, runs: int, profile: dict) -> dict:
             "time_s": med(times), "reached": sum(1 for t in times if t < 30.0)}
 
 
+async def kick(b: Bench, rng, trials: int, ball: dict) -> dict:
+    from services.coordinator.skeleton_behaviour import BehaviourParams, walk_to
+    from services.motion import kick as K
+
+    core = b.motion
+    prof = core.profile()
+    params = BehaviourParams(max_speed=prof["vx_max"], max_turn=prof["omega_max"])
+    spot = K.kick_spot(0.0, K.LEFT, core.kick.p, core.walk)
+    speed = K.max_speed_mps(core.kick.p)
+    radius = K.ball_radius()
+    ok, dists, dirs, falls, reached = 0, [], [], 0, 0
+    for _ in range(trials):
+        x0, y0, aim = float(rng.uniform(-8.0, -4.0)), float(rng.uniform(-3.0, 3.0)), float(rng.uniform(-0.5, 0.5))
+        await b.beam(x0, y0, aim)
+        d = float(rng.uniform(1.5, 2.5))
+        off = float(rng.uniform(-0.4, 0.4))
+        bx = b.pos[0] + d * math.cos(aim) - off * math.sin(aim)
+        by = b.pos[1] + d * math.sin(aim) + off * math.cos(aim)
+        write_frame(b.monitor, ("(ball (pos %.3f %.3f %.3f) (vel 0 0 0))" % (bx, by, radius)).encode())
+        await b.monitor.drain()
+        for _ in range(10):
+            await b.cycle()
+        bx, by = ball.get("pos", (bx, by, radius))[:2]
+        # the torso's target: the ball at the left foot's spot, facing the aim
+        c, s_ = math.cos(aim), math.sin(aim)
+        tx, ty = bx - (c * spot[0] - s_ * spot[1]), by - (s_ * spot[0] + c * spot[1])
+        fell, at_spot = False, False
+        for _ in range(int(25.0 / DT)):
+            pose = Pose(AGENT, 0, float(b.pos[0]), float(b.pos[1]), b.yaw)
+            if math.hypot(tx - pose.x, ty - pose.y) < 0.03 and abs(wrap_angle(aim - pose.theta)) < math.radians(4.0):
+                at_spot = True
+                break
+            await b.cycle(walk_to(pose, tx, ty, aim, params, face_travel_beyond_m=0.6))
+            if b.fallen:
+                fell = True
+                break
+        if not at_spot or fell:
+            falls += int(fell)
+            continue
+        reached += 1
+        start = ball.get("pos", (bx, by, radius))[:2]
+        for _ in range(int(3.0 / DT)):  # stop, then the kick starts
+            await b.cycle((0.0, 0.0, 0.0), kick=(speed, 0.0), kick_foot=K.LEFT)
+            if core.state == "kick":
+                break
+        last, still = start, 0
+        for _ in range(int(12.0 / DT)):
+            await b.cycle()
+            pos = ball.get("pos", start)[:2]
+            still = still + 1 if math.hypot(pos[0] - last[0], pos[1] - last[1]) < 0.002 else 0
+            last = pos
+            if core.state == "walk" and still > 25:
+                break
+        fell = b.fallen
+        falls += int(fell)
+        dx, dy = last[0] - start[0], last[1] - start[1]
+        dist = math.hypot(dx, dy)
+        err = abs(math.degrees(wrap_angle(math.atan2(dy, dx) - aim))) if dist > 0.05 else 180.0
+        dists.append(dist)
+        dirs.append(err)
+        ok += int(dist >= 2.0 and err <= 20.0 and not fell)
+    med = (lambda v: round(float(np.median(v)), 3) if v else None)
+    return {"trials": trials, "reached_spot": reached, "success_fraction": round(ok / trials, 3) if trials else None,
+            "distance_m": med(dists), "direction_error_deg": med(dirs), "falls": falls,
+            "max_speed_mps": round(speed, 3), "duration_s": round(K.duration_s(core.kick.p), 3),
+            "spot_m": [round(spot[0], 4), round(spot[1], 4)],
+            "contact_s": round(_contact_s(core.kick.p, speed), 3)}
+
+
+def _contact_s(params, speed_mps: float) -> float:
+    """Seconds from a kick's start to the end of its swing (the foot through the ball)."""
+    before = sum(max(1, round(float(f["s"]) / DT)) for f in params.frames[:params.swing]) * DT
+    return before + params.swing_s(speed_mps)
+
+
 async def getup(b: Bench, rng, side: str, trials: int, stand_z: float) -> dict:
     ok, secs = 0, []
     for _ in range(trials):
@@ -280,7 +360,8 @@ async def _run(args, aport: int, mport: int) -> dict:
     from services.motion.core import MotionCore
     from services.motion.live import open_monitor
 
-    monitor, mtask = await open_monitor(mport)
+    ball: dict = {}
+    monitor, mtask = await open_monitor(mport, ball=ball)
     reader, writer = await asyncio.open_connection("127.0.0.1", aport)
     motion = MotionCore()
     profile = motion.profile()
@@ -312,8 +393,11 @@ async def _run(args, aport: int, mport: int) -> dict:
             sc["random_commands"] = await random_commands(b, rng, args.random_s, args.random_runs, profile)
         if args.goto_runs:
             sc["goto"] = await goto(b, rng, args.goto_runs, profile)
-        out["kick"] = None
-        out["kick_unavailable"] = "the motion core has no kick yet"
+        if motion.kick is None:
+            out["kick"] = None
+            out["kick_unavailable"] = motion.kick_error or "the motion core has no kick"
+        elif args.kick_trials:
+            out["kick"] = await kick(b, rng, args.kick_trials, ball)
         if args.getup_trials:
             out["getup"] = {side: await getup(b, rng, side, args.getup_trials, stand_z) for side in ("front", "back")}
         cpu = np.array(b.cpu_s) * 1e3
@@ -344,6 +428,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--random-s", type=float, default=20.0)
     p.add_argument("--goto-runs", type=int, default=3)
     p.add_argument("--getup-trials", type=int, default=5, help="trials from the front and from the back each")
+    p.add_argument("--kick-trials", type=int, default=10, help="walked-in kicks of a still ball")
     p.add_argument("--json", action="store_true", help="print the JSON object on one line")
     p.add_argument("--write-profile", action="store_true",
                    help="write the measured figures as the robot's motion profile (shared/profiles/t1.json), "
@@ -357,7 +442,7 @@ def run(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if args.constant_s < 11.0:
         parser.error(f"--constant-s must be at least 11 s (speeds are sustained over the last 10 s), got {args.constant_s}")
-    for name in ("runs", "random_runs", "goto_runs", "getup_trials"):
+    for name in ("runs", "random_runs", "goto_runs", "getup_trials", "kick_trials"):
         if getattr(args, name) < 0:
             parser.error(f"--{name.replace('_', '-')} must be >= 0")
     try:
@@ -400,9 +485,11 @@ def profile_of(result: dict, argv: list[str] | None = None):
         turn_accel_rps2=prof["acc_omega"],
         getup_front_s=(getup.get("front") or {}).get("median_s"),
         getup_back_s=(getup.get("back") or {}).get("median_s"),
-        kick_max_speed_mps=kick.get("max_speed_mps"),
-        kick_distance_m=kick.get("distance_m"),
-        kick_duration_s=kick.get("duration_s"),
+        kick_max_speed_mps=kick.get("max_speed_mps") if kick.get("success_fraction") else None,
+        kick_distance_m=kick.get("distance_m") if kick.get("success_fraction") else None,
+        kick_duration_s=kick.get("duration_s") if kick.get("success_fraction") else None,
+        kick_spot_m=tuple(kick["spot_m"]) if kick.get("success_fraction") else None,
+        kick_contact_s=kick.get("contact_s") if kick.get("success_fraction") else None,
         measured_by={"command": "apollo3d bench walk " + " ".join(argv or []), "seed": result["seed"],
                      "server": result["server"], "date": dt.date.today().isoformat(), "commit": commit},
     )

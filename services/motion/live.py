@@ -60,12 +60,21 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-async def _monitor(reader: asyncio.StreamReader, first: asyncio.Event) -> None:
+async def _monitor(reader: asyncio.StreamReader, first: asyncio.Event, ball: dict | None = None) -> None:
+    from services.mujoco_monitor.rsmp import RSMPError, ball_position
+
     while True:
         data = await read_frame(reader, MAX_FRAME)
         if data is None:
             return
         first.set()
+        if ball is not None:
+            try:
+                pos = ball_position(data)
+            except RSMPError:
+                pos = None
+            if pos is not None:
+                ball["pos"] = pos
 
 
 async def _session(aport: int, mport: int, walk: Walk, schedule, cycles: int, beam) -> dict:
@@ -132,9 +141,10 @@ def sync_server(workdir: Path | None = None):
                         proc.wait()
 
 
-async def open_monitor(mport: int, timeout_s: float = 30.0):
+async def open_monitor(mport: int, timeout_s: float = 30.0, ball: dict | None = None):
     """Connect a monitor and read it continuously (a monitor that stops reading stalls the server);
-    returns (writer, reader task) once the first frame came (agents may join from then on)."""
+    returns (writer, reader task) once the first frame came (agents may join from then on). With
+    ``ball`` the reader keeps the ball's position (global frame, m) under ``ball["pos"]``."""
     deadline = time.monotonic() + timeout_s
     while True:
         try:
@@ -145,7 +155,7 @@ async def open_monitor(mport: int, timeout_s: float = 30.0):
                 raise TimeoutError("rcssservermj's monitor port never opened") from None
             await asyncio.sleep(0.05)
     first = asyncio.Event()
-    mtask = asyncio.create_task(_monitor(mreader, first))
+    mtask = asyncio.create_task(_monitor(mreader, first, ball))
     await asyncio.wait_for(first.wait(), timeout_s)
     return mwriter, mtask
 
