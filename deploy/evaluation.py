@@ -144,6 +144,19 @@ class HeroRule:
     #: rule 1: a kicker held still by its kick, its ball gone, counts only when no other player acts
     kicker_yields: bool = True
 
+    @classmethod
+    def for_profile(cls, profile, **overrides) -> "HeroRule":
+        """The rule for robots with this measured motion profile (:class:`shared.motion_profile.MotionProfile`):
+        they meet a ball at their own top speed, a kicker stands still through its kick, and a kicker
+        with a foot stands as far from the ball as its kick spot."""
+        base = cls(**overrides)
+        out = {"walk_speed_mps": profile.forward_mps}
+        if profile.kick_duration_s is not None:
+            out["kick_hold_s"] = max(base.kick_hold_s, profile.kick_duration_s)
+        if profile.kick_spot_m is not None:
+            out["contact_m"] = max(base.contact_m, math.hypot(*profile.kick_spot_m) + 0.05)
+        return dataclasses.replace(base, **{k: v for k, v in out.items() if k not in overrides})
+
     def __post_init__(self) -> None:
         for name in ("approach_m", "chase_m", "doorstep_m", "approach_point_m", "min_speed_mps", "contact_m",
                      "kick_hold_s", "ball_decay_per_s", "near_ball_m", "walk_speed_mps", "intercept_max_s",

@@ -50,7 +50,7 @@ from shared.schemas import EstimateLog, GameClock, GroundTruth, SchemaError, Ser
 from deploy.access import AccessFiles, ensure_access, principal_of
 from shared.platform import Platform, parse_server_url, platform_by_name, platform_of_server
 
-from deploy.evaluation import GameEvaluator, TracingEvaluator, write_trace_line
+from deploy.evaluation import GameEvaluator, HeroRule, TracingEvaluator, write_trace_line
 from deploy.faults import LivenessWatch
 from deploy.hosts import HostPlan, Placement, process_of_alive_key, single_host, validate_hosts
 
@@ -206,13 +206,26 @@ def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def hero_rule_for(platform: Platform) -> HeroRule:
+    """The Hero rule for the robots of ``platform``: from their measured motion profile where there is one."""
+    if platform.motion_profile:
+        from shared.motion_profile import load_profile
+
+        profile = load_profile(platform.motion_profile)
+        if profile is not None:
+            return HeroRule.for_profile(profile)
+    return HeroRule()
+
+
 class GameMonitor:
     """The deploy's own view of the game over Zenoh: liveliness, clock and service status."""
 
     def __init__(self, field: FieldModel = SIMSPARK_FIELD, hero_trace: str | Path | None = None,
-                 teams: dict[str, str] | None = None) -> None:
+                 teams: dict[str, str] | None = None, hero_rule: HeroRule | None = None) -> None:
         """``hero_trace``: a file the Hero trace (:class:`~deploy.evaluation.TracingEvaluator`) is
-        streamed to, which then also listens to the observers of ``teams`` (name -> side)."""
+        streamed to, which then also listens to the observers of ``teams`` (name -> side); ``hero_rule``:
+        the Hero rule of the robots that play (default the embedded world's)."""
+        rule = hero_rule or HeroRule()
         self.alive: set[str] = set()
         self.clock: GameClock | None = None
         self.status: dict[str, ServiceStatus] = {}
@@ -227,10 +240,10 @@ class GameMonitor:
                 self._trace_file = open(hero_trace, "w")
             except OSError as exc:
                 raise ConfigError(f"hero_trace: cannot write {hero_trace} ({exc.strerror or exc})") from None
-            self.evaluator = TracingEvaluator(field=field, sink=self._write_trace, keep=False)
+            self.evaluator = TracingEvaluator(hero_rule=rule, field=field, sink=self._write_trace, keep=False)
             self.evaluator.team_sides = dict(teams or {})
         else:
-            self.evaluator = GameEvaluator(field=field)
+            self.evaluator = GameEvaluator(hero_rule=rule, field=field)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._subs: list[Any] = []
 
@@ -942,7 +955,8 @@ async def run_game(plan: GamePlan, during: GameHook | None = None) -> dict[str, 
     run_dir.mkdir(parents=True, exist_ok=True)
     # First, as it may refuse the plan (a trace file it cannot write) before anything starts.
     trace_path = run_dir / plan.hero_trace if plan.hero_trace else None
-    mon = GameMonitor(field_by_name(plan.field_name), trace_path, {t.name: t.side for t in plan.teams})
+    mon = GameMonitor(field_by_name(plan.field_name), trace_path, {t.name: t.side for t in plan.teams},
+                      hero_rule_for(plan.platform))
     if plan.server_url:
         # Someone else's server: we do not referee it, and it may never leave BeforeKickOff.
         mon.evaluator.estimate_modes = None

@@ -67,3 +67,14 @@ def test_a_benchmark_result_becomes_a_profile():
     result["scenarios"]["turn"]["turn_dps"] = None
     with pytest.raises(ValueError, match="turn"):
         profile_of(result)
+
+
+def test_the_hero_rule_of_robots_with_a_measured_motion():
+    from deploy.evaluation import HeroRule
+
+    p = MotionProfile(**BASE, kick_duration_s=2.7, kick_spot_m=(0.39, 0.11), kick_max_speed_mps=3.5)
+    r = HeroRule.for_profile(p)
+    assert r.walk_speed_mps == 0.58 and r.kick_hold_s == 2.7
+    assert r.contact_m == pytest.approx(math.hypot(0.39, 0.11) + 0.05)
+    assert HeroRule.for_profile(MotionProfile(**BASE)).kick_hold_s == HeroRule().kick_hold_s
+    assert HeroRule.for_profile(p, kick_hold_s=1.0).kick_hold_s == 1.0  # an explicit value stays
