@@ -49,17 +49,23 @@ FLAT_KD = 2.0
 _UPRIGHT_COS = math.cos(LYING_TILT_RAD)
 
 
+_FORMATS: dict[tuple[str, ...], str] = {}
+
+
 def encode(names, cmd: np.ndarray, parsed: bool = False) -> tuple[str, np.ndarray | None]:
     """Joint commands ``cmd`` (n, 5: q deg, dq deg/s, kp, kd, tau) as the server's text for the
-    actuators ``names``; with ``parsed`` also the numbers as the server reads them back (n, 5)."""
-    parts = []
-    sent = np.zeros_like(cmd) if parsed else None
-    for i, name in enumerate(names):
-        fields = ("%.4f" % cmd[i, 0], "%.4f" % cmd[i, 1], "%.3f" % cmd[i, 2], "%.3f" % cmd[i, 3], "%.3f" % cmd[i, 4])
-        if sent is not None:
-            sent[i] = [float(f) for f in fields]
-        parts.append(f"({name} {' '.join(fields)})")
-    return "".join(parts), sent
+    actuators ``names``; with ``parsed`` also the numbers as the server reads them back (n, 5).
+    One format string per actuator list, applied once: the server's text is half the motion core's
+    CPU when formatted field by field."""
+    key = tuple(names)
+    fmt = _FORMATS.get(key)
+    if fmt is None:
+        fmt = _FORMATS[key] = "".join("(%s %%.4f %%.4f %%.3f %%.3f %%.3f)" % n for n in key)
+    text = fmt % tuple(cmd.ravel().tolist())
+    if not parsed:
+        return text, None
+    sent = np.array([[float(v) for v in part.split()[1:]] for part in text[1:-1].split(")(")])
+    return text, sent
 
 
 class MotionCore:
