@@ -25,8 +25,11 @@ with ``--slow-swing S`` every candidate also kicks the same seeds with a swing o
 to the fastest kick.
 
 After the search, the speed table: the tuned kick with its swing lengthened in steps (``--table``)
-gives the median launch speed of each over ``--calib`` seeds; the slowest swings that still give a
-speed below the one before are kept. The roll fit ``distance = a v + b v²`` comes from those
+gives the median launch speed of each over ``--calib`` seeds; from the swing with the fastest ball
+on, the longer swings whose kicks all stood and whose balls are slower than the row before are kept.
+The direction calibration (:func:`calibrate_direction`, skipped with ``--no-direction``) fits the
+ball's direction against a sideways offset of the ball and moves the spot by the legs' mirrored
+bias. The roll fit ``distance = a v + b v²`` comes from those
 kicks. Held-out figures: ``--check`` fresh seeds at three asked speeds.
 """
 
@@ -132,8 +135,18 @@ def calibrate(params: KickParams, sim, walk, seeds, factors) -> tuple[list, list
                     "distance_m_median": round(float(np.median([r["distance_m"] for r in res])), 3)})
         print(f"calibrate swing {s:.3f} s: launch {v:.2f} m/s, falls {len(res) - len(up)}", flush=True)
         pairs += [(r["launch_mps"], r["distance_m"]) for r in up if r["touched"]]
-        if len(up) == len(res) and (not rows or v < rows[-1][1] - 0.05):
+        if len(up) == len(res):
             rows.append([s, round(v, 3)])
+    # a swing shorter than the one that gives the fastest ball only gives a slower one (the leg is
+    # torque-bound and meets the ball early): the table starts at the fastest and keeps the longer
+    # swings whose balls are slower than the row before
+    if rows:
+        top = max(range(len(rows)), key=lambda i: rows[i][1])
+        kept = [rows[top]]
+        for row in rows[top + 1:]:
+            if row[1] < kept[-1][1] - 0.05:
+                kept.append(row)
+        rows = kept
     return rows, pairs, raw
 
 
@@ -201,6 +214,8 @@ def main(argv=None) -> int:
     ap.add_argument("--trials", type=int, default=4, help="kicks per candidate")
     ap.add_argument("--slow-swing", type=float, default=None,
                     help="also kick every candidate with this swing (s) and average the costs")
+    ap.add_argument("--no-direction", action="store_true",
+                    help="keep the start file's ball spot and direction gain (no direction calibration)")
     ap.add_argument("--minutes", type=float, default=1e9, help="stop the search after this wall time")
     ap.add_argument("--calib", type=int, default=6, help="kicks per speed-table row")
     ap.add_argument("--table", default="1,1.25,1.5,2,2.5,3", help="swing duration factors of the speed table")
@@ -253,7 +268,7 @@ def main(argv=None) -> int:
         a, b = np.linalg.lstsq(np.stack([v, v * v], axis=1), d, rcond=None)[0]
         data["roll_fit"] = [round(float(a), 4), round(float(b), 4)]
     final = KickParams(data)
-    direction = calibrate_direction(final, sim, walk, calib_seeds)
+    direction = {"skipped": True} if args.no_direction else calibrate_direction(final, sim, walk, calib_seeds)
     if direction.get("gain_m_per_rad") is not None:
         data["direction_gain_m_per_rad"] = direction["gain_m_per_rad"]
         data["max_direction_rad"] = direction["max_rad"]

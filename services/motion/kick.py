@@ -54,7 +54,7 @@ from services.motion.t1_model import com_in_torso
 from shared.geometry import rot_x, rot_y, rot_z
 
 __all__ = ["LEFT", "RIGHT", "Kick", "KickParams", "load_kick", "kick_spot", "ball_radius", "duration_s",
-           "max_speed_mps", "min_speed_mps", "roll_distance_m", "trial", "FRAME_KEYS"]
+           "max_speed_mps", "min_speed_mps", "roll_distance_m", "trial", "measure", "FRAME_KEYS"]
 
 LEFT, RIGHT = "left", "right"
 DT = 0.02
@@ -540,3 +540,47 @@ def trial(sim, walk, kick: Kick, side: str = LEFT, speed_mps: float | None = Non
         err = 180.0
     return {"launch_mps": top, "distance_m": dist, "direction_err_deg": err, "fell": fell,
             "fell_at_s": fell_at, "seconds": seconds, "touched": dist > 0.05, "yaw0_deg": math.degrees(yaw0)}
+
+
+def measure(speeds=None, trials: int = 20, first_seed: int = 0, params: KickParams | None = None) -> dict:
+    """Seeded kicks (:func:`trial`, left and right legs alternately) at each asked speed (m/s;
+    default the stated minimum, middle and maximum): per speed the falls, the success fraction
+    (stood, rolled >= 2 m, within 10 deg), the launch speed's median and the fraction within 20 % of
+    the asked one, the median roll (m) and the median and largest direction errors (deg)."""
+    from services.motion.offline import OfflineT1
+    from services.motion.walk import Walk
+
+    sim, walk = OfflineT1(), Walk()
+    p = params or load_kick()
+    kick = Kick(walk, p)
+    lo, hi = min_speed_mps(p), max_speed_mps(p)
+    speeds = speeds or sorted({round(lo, 3), round(0.5 * (lo + hi), 3), round(hi, 3)})
+    out = {}
+    for v in speeds:
+        res = [trial(sim, walk, kick, LEFT if n % 2 == 0 else RIGHT, v, first_seed + n) for n in range(trials)]
+        ok = [r for r in res if not r["fell"] and r["distance_m"] >= 2.0 and abs(r["direction_err_deg"]) <= 10.0]
+        out[f"{v:.2f}"] = {
+            "asked_mps": v, "trials": trials, "falls": sum(r["fell"] for r in res),
+            "success_fraction": round(len(ok) / trials, 3),
+            "launch_mps_median": round(float(np.median([r["launch_mps"] for r in res])), 3),
+            "launch_within_20pct": round(float(np.mean([abs(r["launch_mps"] - v) <= 0.2 * v for r in res])), 3),
+            "distance_m_median": round(float(np.median([r["distance_m"] for r in res])), 3),
+            "direction_err_deg_median_abs": round(float(np.median([abs(r["direction_err_deg"]) for r in res])), 2),
+            "direction_err_deg_max_abs": round(float(max(abs(r["direction_err_deg"]) for r in res)), 2),
+            "seconds": round(float(res[0]["seconds"]), 2),
+        }
+    return out
+
+
+if __name__ == "__main__":  # pragma: no cover - a measuring tool
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(description="measure the T1 kick in the offline model")
+    ap.add_argument("--params", default=None, help="kick parameter file (default params/t1_kick.json)")
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=10000)
+    ap.add_argument("--speed", type=float, action="append", help="asked launch speed, m/s (repeatable)")
+    args = ap.parse_args()
+    print(json.dumps(measure(args.speed, args.trials, args.first_seed, load_kick(args.params)), indent=2))
+    sys.exit(0)
