@@ -30,10 +30,12 @@ motion succeed:
   placement to standing;
 * ``kick``: a still ball placed by the monitor 1.5-2.5 m ahead of a beamed robot; the robot walks in
   with the coordinator's ``walk_to`` (truth pose and ball) to where the ball lies at its left foot's
-  kick spot facing the aim (the beam's heading), then asks the motion core for its fastest kick;
+  kick spot facing the aim (the beam's heading), then asks the motion core for a ``--kick-speed`` kick;
   ``distance_m`` the median roll until the ball stops (10 s at most), ``direction_error_deg`` the
   median angle between the roll and the aim; a success rolls at least 2 m within 20 deg of the aim
-  with the robot still up. ``null`` (with ``kick_unavailable``) while the motion core has no kick.
+  with the robot still up. ``kick.placed``: the same kick with the ball put at the kick spot of
+  the standing robot (the kick alone). ``null`` (with ``kick_unavailable``) while the motion core
+  has no kick.
 
 A fall is a torso that tilts more than 45 deg from vertical (the localizer's
 ``LYING_TILT_RAD``) or sinks below 0.35 m.
@@ -63,6 +65,10 @@ DT = 0.02
 #: the rules' time on the ground (s) before the referee acts
 GROUND_LIMIT_S = 15.0
 _FALL_COS = math.cos(LYING_TILT_RAD)
+DEBUG_KICK = False
+#: how far (x, y; m) the ball may lie from the kick spot when the kick starts: the kick's offline trials
+#: hold 95 % success with the ball 4 cm nearer or farther, 55-70 % with it 4 cm to the side
+KICK_SPOT_TOLERANCE_M = (0.04, 0.02)
 
 
 def torso_up_z(quat) -> float:
@@ -249,7 +255,9 @@ async def goto(b: Bench, rng, runs: int, profile: dict) -> dict:
             "time_s": med(times), "reached": sum(1 for t in times if t < 30.0)}
 
 
-async def kick(b: Bench, rng, trials: int, ball: dict) -> dict:
+async def kick(b: Bench, rng, trials: int, ball: dict, speed_mps: float, placed: bool = False) -> dict:
+    """Walked-in kicks (module docstring); ``placed``: the ball put at the kick spot of the standing robot
+    instead (the kick alone, without the approach)."""
     from services.coordinator.skeleton_behaviour import BehaviourParams, walk_to
     from services.motion import kick as K
 
@@ -257,14 +265,18 @@ async def kick(b: Bench, rng, trials: int, ball: dict) -> dict:
     prof = core.profile()
     params = BehaviourParams(max_speed=prof["vx_max"], max_turn=prof["omega_max"])
     spot = K.kick_spot(0.0, K.LEFT, core.kick.p, core.walk)
-    speed = K.max_speed_mps(core.kick.p)
+    speed = min(max(speed_mps, K.min_speed_mps(core.kick.p)), K.max_speed_mps(core.kick.p))
     radius = K.ball_radius()
     ok, dists, dirs, falls, reached = 0, [], [], 0, 0
     for _ in range(trials):
         x0, y0, aim = float(rng.uniform(-8.0, -4.0)), float(rng.uniform(-3.0, 3.0)), float(rng.uniform(-0.5, 0.5))
         await b.beam(x0, y0, aim)
-        d = float(rng.uniform(1.5, 2.5))
-        off = float(rng.uniform(-0.4, 0.4))
+        if placed:
+            aim = b.yaw
+            d, off = spot
+        else:
+            d = float(rng.uniform(1.5, 2.5))
+            off = float(rng.uniform(-0.4, 0.4))
         bx = b.pos[0] + d * math.cos(aim) - off * math.sin(aim)
         by = b.pos[1] + d * math.sin(aim) + off * math.cos(aim)
         write_frame(b.monitor, ("(ball (pos %.3f %.3f %.3f) (vel 0 0 0))" % (bx, by, radius)).encode())
@@ -275,16 +287,27 @@ async def kick(b: Bench, rng, trials: int, ball: dict) -> dict:
         # the torso's target: the ball at the left foot's spot, facing the aim
         c, s_ = math.cos(aim), math.sin(aim)
         tx, ty = bx - (c * spot[0] - s_ * spot[1]), by - (s_ * spot[0] + c * spot[1])
-        fell, at_spot = False, False
-        for _ in range(int(25.0 / DT)):
-            pose = Pose(AGENT, 0, float(b.pos[0]), float(b.pos[1]), b.yaw)
-            if math.hypot(tx - pose.x, ty - pose.y) < 0.03 and abs(wrap_angle(aim - pose.theta)) < math.radians(4.0):
-                at_spot = True
-                break
-            await b.cycle(walk_to(pose, tx, ty, aim, params, face_travel_beyond_m=0.6))
-            if b.fallen:
-                fell = True
-                break
+        fell, at_spot, t_end = False, placed, b.time_s + 30.0
+        while not at_spot and not fell and b.time_s < t_end:
+            # walk in, stop, and look again: the walk steps on while it decelerates (5-12 cm at the
+            # approach's speed), so the spot is checked standing still
+            for _ in range(int(25.0 / DT)):
+                pose = Pose(AGENT, 0, float(b.pos[0]), float(b.pos[1]), b.yaw)
+                if math.hypot(tx - pose.x, ty - pose.y) < 0.03 and abs(wrap_angle(aim - pose.theta)) < math.radians(4.0):
+                    break
+                await b.cycle(walk_to(pose, tx, ty, aim, params, face_travel_beyond_m=0.6))
+                if b.fallen:
+                    fell = True
+                    break
+            for _ in range(int(3.0 / DT)):
+                if fell or core.walk.standing:
+                    break
+                await b.cycle((0.0, 0.0, 0.0))
+            c2, s2 = math.cos(b.yaw), math.sin(b.yaw)
+            rx, ry = bx - b.pos[0], by - b.pos[1]
+            ex, ey = c2 * rx + s2 * ry - spot[0], -s2 * rx + c2 * ry - spot[1]
+            at_spot = abs(ex) <= KICK_SPOT_TOLERANCE_M[0] and abs(ey) <= KICK_SPOT_TOLERANCE_M[1] \
+                and abs(wrap_angle(aim - b.yaw)) < math.radians(5.0)
         if not at_spot or fell:
             falls += int(fell)
             continue
@@ -294,6 +317,11 @@ async def kick(b: Bench, rng, trials: int, ball: dict) -> dict:
             await b.cycle((0.0, 0.0, 0.0), kick=(speed, 0.0), kick_foot=K.LEFT)
             if core.state == "kick":
                 break
+        if DEBUG_KICK:
+            c2, s2 = math.cos(b.yaw), math.sin(b.yaw)
+            rx, ry = start[0] - b.pos[0], start[1] - b.pos[1]
+            print("kick start: ball in robot frame", round(c2 * rx + s2 * ry, 3), round(-s2 * rx + c2 * ry, 3),
+                  "yaw err deg", round(math.degrees(wrap_angle(aim - b.yaw)), 1), "spot", spot, flush=True)
         last, still = start, 0
         for _ in range(int(12.0 / DT)):
             await b.cycle()
@@ -313,7 +341,8 @@ async def kick(b: Bench, rng, trials: int, ball: dict) -> dict:
     med = (lambda v: round(float(np.median(v)), 3) if v else None)
     return {"trials": trials, "reached_spot": reached, "success_fraction": round(ok / trials, 3) if trials else None,
             "distance_m": med(dists), "direction_error_deg": med(dirs), "falls": falls,
-            "max_speed_mps": round(speed, 3), "duration_s": round(K.duration_s(core.kick.p), 3),
+            "speed_mps": round(speed, 3), "max_speed_mps": round(K.max_speed_mps(core.kick.p), 3),
+            "duration_s": round(K.duration_s(core.kick.p, speed), 3),
             "spot_m": [round(spot[0], 4), round(spot[1], 4)],
             "contact_s": round(_contact_s(core.kick.p, speed), 3)}
 
@@ -397,7 +426,8 @@ async def _run(args, aport: int, mport: int) -> dict:
             out["kick"] = None
             out["kick_unavailable"] = motion.kick_error or "the motion core has no kick"
         elif args.kick_trials:
-            out["kick"] = await kick(b, rng, args.kick_trials, ball)
+            out["kick"] = await kick(b, rng, args.kick_trials, ball, args.kick_speed)
+            out["kick"]["placed"] = await kick(b, rng, args.kick_trials, ball, args.kick_speed, placed=True)
         if args.getup_trials:
             out["getup"] = {side: await getup(b, rng, side, args.getup_trials, stand_z) for side in ("front", "back")}
         cpu = np.array(b.cpu_s) * 1e3
@@ -429,6 +459,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--goto-runs", type=int, default=3)
     p.add_argument("--getup-trials", type=int, default=5, help="trials from the front and from the back each")
     p.add_argument("--kick-trials", type=int, default=10, help="walked-in kicks of a still ball")
+    p.add_argument("--kick-speed", type=float, default=3.5,
+                   help="the launch speed asked (m/s; clamped to the kick's range): the kick's offline "
+                        "trials are most accurate near 3.5 m/s, the fastest one rolls farther but off line")
     p.add_argument("--json", action="store_true", help="print the JSON object on one line")
     p.add_argument("--write-profile", action="store_true",
                    help="write the measured figures as the robot's motion profile (shared/profiles/t1.json), "
@@ -473,7 +506,9 @@ def profile_of(result: dict, argv: list[str] | None = None):
         raise ValueError(f"a profile needs every constant scenario walked without falling in at least one run; missing: {need}")
     prof = result["profile"]
     getup = result.get("getup") or {}
-    kick = result.get("kick") or {}
+    # the kick's own figures: with the ball at its spot (the walk's stop is not yet precise enough to
+    # put it there by walking: kick.success_fraction says how often that works)
+    kick = (result.get("kick") or {}).get("placed") or {}
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     return MotionProfile(
         robot=result["robot"],

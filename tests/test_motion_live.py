@@ -102,3 +102,58 @@ def test_t1_laid_down_is_noticed_and_walks_again_once_the_referee_stands_it_up()
         assert core.getups == 0 and lowest < 0.15  # flat: within the referee's ground rule
         assert core.drops == 1, "the referee did not stand the robot up within 20 s"
         assert not b.fallen and core.state == "walk"  # 2 s after the drop, walking on
+
+
+def test_t1_kicks_a_still_ball_at_its_kick_spot_at_least_2_m_on_the_server():
+    """The robot stands; the monitor places a still ball at the left foot's kick spot (a scene set-up);
+    the motion core's kick, moved only by the robot's joints, rolls it at least 2 m within 20 deg."""
+    import asyncio
+
+    from bench.walk import TEAM, Bench
+    from services.motion import kick as K
+    from services.motion.core import MotionCore
+    from services.motion.live import open_monitor, sync_server
+    from shared.field import wrap_angle
+    from shared.framing import write_frame
+    from shared.schemas import AgentId
+
+    async def session(aport, mport):
+        ball: dict = {}
+        monitor, mtask = await open_monitor(mport, ball=ball)
+        reader, writer = await asyncio.open_connection("127.0.0.1", aport)
+        try:
+            agent = AgentId(TEAM, 2, "left")
+            write_frame(writer, f"(init T1 {TEAM} {agent.unum})".encode())
+            await writer.drain()
+            core = MotionCore()
+            b = Bench(reader, writer, monitor, core, agent)
+            await b.read()
+            await b.beam(-6.0, 0.0, 0.0, settle_s=2.0)
+            sx, sy = K.kick_spot(0.0, K.LEFT, core.kick.p, core.walk)
+            c, s = math.cos(b.yaw), math.sin(b.yaw)
+            bx, by = b.pos[0] + c * sx - s * sy, b.pos[1] + s * sx + c * sy
+            write_frame(monitor, ("(ball (pos %.3f %.3f %.3f) (vel 0 0 0))" % (bx, by, K.ball_radius())).encode())
+            await monitor.drain()
+            for _ in range(10):
+                await b.cycle()
+            start = ball["pos"][:2]
+            for _ in range(int(1.0 / 0.02)):
+                await b.cycle(kick=(3.5, 0.0), kick_foot=K.LEFT)
+                if core.state == "kick":
+                    break
+            for _ in range(int(8.0 / 0.02)):
+                await b.cycle()
+            end = ball["pos"][:2]
+            return core, b, start, end
+        finally:
+            writer.close()
+            monitor.close()
+            mtask.cancel()
+
+    with sync_server() as (aport, mport):
+        core, b, start, end = asyncio.run(session(aport, mport))
+    assert core.kicks == 1
+    dx, dy = end[0] - start[0], end[1] - start[1]
+    assert math.hypot(dx, dy) >= 2.0, f"the ball rolled {math.hypot(dx, dy):.2f} m"
+    assert abs(math.degrees(wrap_angle(math.atan2(dy, dx) - b.yaw))) <= 20.0
+    assert not b.fallen

@@ -191,6 +191,10 @@ class Walk:
         self.out[:, 3] = [p.kd_leg if a in legs else p.kd_arm for a in t1.actuators]
         self.i_lsr, self.i_rsr = idx("lae2"), idx("rae2")
         self.i_lsp, self.i_rsp = idx("lae1"), idx("rae1")
+        # the joints the walk holds at 0 (head, elbows, waist; the shoulder pitch without arm swing):
+        # written every cycle, or a reset's blend from measured joints would leave them where it ended
+        legs_and_roll = set(self.i_leg[0]) | set(self.i_leg[1]) | {self.i_lsr, self.i_rsr}
+        self.i_rest = np.array([i for i in range(n) if i not in legs_and_roll])
         self._plan = np.zeros((max(self.step_n, self.start_n, self.stop_n) + self.pc.horizon + 1, 2))
         self.reset()
 
@@ -454,6 +458,7 @@ class Walk:
             Rf = rot_z(f[2])
             link = np.array([f[0], f[1], lift if side == sw else 0.0]) - Rf @ self.sole[side]
             q[self.i_leg[side]] = self.ik[side].solve(RtT @ (link - pt), RtT @ Rf, passes=2)
+        q[self.i_rest] = 0.0
         q[self.i_lsr] = -p.shoulder_roll
         q[self.i_rsr] = p.shoulder_roll
         if p.arm_swing:
