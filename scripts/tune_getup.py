@@ -27,10 +27,8 @@ from __future__ import annotations
 
 import argparse
 import copy
-import datetime as dt
 import json
 import math
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -42,6 +40,7 @@ sys.path.insert(0, str(ROOT))
 
 from services.motion.getup import BALANCE_KEYS, GetUp, GetUpParams, roll_trial, standing_height, trial  # noqa: E402
 from services.motion.offline import OfflineT1  # noqa: E402
+from services.motion.provenance import provenance  # noqa: E402
 from services.motion.walk import Walk  # noqa: E402
 
 ANGLE_UNIT = 30.0
@@ -204,19 +203,13 @@ def main(argv=None) -> int:
     tuned = to_params(base, args.side, best[1])
     check_seeds = [5000 + 1000 * args.seed + i for i in range(8)]
     held_out = cost(tuned, args.side, sim, walk, stance, check_seeds)[1]
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    from importlib.metadata import version
-
-    import mujoco
-
     history = start.get("history", [])
     history.append({
         "side": args.side,
         "command": "scripts/tune_getup.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "seed": args.seed, "generations": args.generations, "popsize": args.popsize, "trials": args.trials,
         "cost": round(best[0][0], 4), "tuning_trials": best[0][1], "held_out_trials": held_out,
-        "date": dt.date.today().isoformat(), "commit": commit,
-        "versions": {"rcsssmj": version("rcsssmj"), "mujoco": mujoco.__version__, "cma": cma.__version__},
+        **provenance(),
     })
     Path(args.out).write_text(json.dumps({"params": tuned.to_dict(), "history": history}, indent=2) + "\n")
     print(f"wrote {args.out}: {best[0]} held out {held_out}")

@@ -37,9 +37,7 @@ from __future__ import annotations
 
 import argparse
 import copy
-import datetime as dt
 import json
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -51,6 +49,7 @@ sys.path.insert(0, str(ROOT))
 
 from services.motion.kick import LEFT, RIGHT, Kick, KickParams, trial  # noqa: E402
 from services.motion.offline import OfflineT1  # noqa: E402
+from services.motion.provenance import provenance  # noqa: E402
 from services.motion.walk import Walk  # noqa: E402
 
 #: search units of the keyframe keys
@@ -284,10 +283,6 @@ def main(argv=None) -> int:
         s["launch_within_20pct"] = round(float(np.mean([abs(r["launch_mps"] - v) <= 0.2 * v for r in res])), 3)
         held_out[f"{v:.2f}"] = s
         print(f"held out at {v:.2f} m/s: {s}", flush=True)
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    from importlib.metadata import version
-
-    import mujoco
 
     history = start.get("history", [])
     history.append({
@@ -297,8 +292,7 @@ def main(argv=None) -> int:
         "sigma": args.sigma, "cost": round(best[0], 4), "start_cost": round(c0, 4),
         "minutes": round((time.time() - t0) / 60.0, 1), "calibration": raw, "direction": direction,
         "held_out": held_out,
-        "date": dt.date.today().isoformat(), "commit": commit,
-        "versions": {"rcsssmj": version("rcsssmj"), "mujoco": mujoco.__version__, "cma": cma.__version__},
+        **provenance(),
     })
     Path(args.out).write_text(json.dumps({"params": final.to_dict(), "history": history}, indent=2) + "\n")
     print(f"wrote {args.out}: cost {best[0]:.3f}")

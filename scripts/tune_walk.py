@@ -27,7 +27,6 @@ import argparse
 import datetime as dt
 import json
 import math
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -38,6 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from services.motion.evaluate import piecewise, run, speed  # noqa: E402
+from services.motion.provenance import provenance  # noqa: E402
 from services.motion.offline import OfflineT1  # noqa: E402
 from services.motion.walk import Walk, WalkParams, load_params  # noqa: E402
 
@@ -187,13 +187,6 @@ def main(argv=None) -> int:
 
 
 def _write(args, base: WalkParams, best) -> None:
-    import cma
-    import mujoco
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    except OSError:
-        commit = ""
-    from importlib.metadata import version
     doc = {
         "format": 1,
         "robot": "T1",
@@ -201,8 +194,7 @@ def _write(args, base: WalkParams, best) -> None:
         "seed": args.seed,
         "cost": round(best[0], 4),
         "report": best[2],
-        "versions": {"rcsssmj": version("rcsssmj"), "mujoco": mujoco.__version__, "cma": cma.__version__},
-        "commit": commit,
+        **provenance(),
         "written": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "params": to_params(base, best[1]).to_dict(),
     }
