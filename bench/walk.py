@@ -520,7 +520,8 @@ def profile_of(result: dict, argv: list[str] | None = None):
         turn_accel_rps2=prof["acc_omega"],
         getup_front_s=(getup.get("front") or {}).get("median_s"),
         getup_back_s=(getup.get("back") or {}).get("median_s"),
-        kick_max_speed_mps=kick.get("max_speed_mps") if kick.get("success_fraction") else None,
+        # the speed the figures were measured at (the kick's fastest rolls farther but less straight)
+        kick_max_speed_mps=kick.get("speed_mps") if kick.get("success_fraction") else None,
         kick_distance_m=kick.get("distance_m") if kick.get("success_fraction") else None,
         kick_duration_s=kick.get("duration_s") if kick.get("success_fraction") else None,
         kick_spot_m=tuple(kick["spot_m"]) if kick.get("success_fraction") else None,
