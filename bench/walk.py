@@ -29,7 +29,8 @@ motion succeed:
   standing height) for 1 s within the rules' 15 s; ``median_s`` from the
   placement to standing;
 * ``kick``: a still ball placed by the monitor 1.5-2.5 m ahead of a beamed robot; the robot walks in
-  with the coordinator's ``walk_to`` (truth pose and ball) to where the ball lies at its left foot's
+  with the coordinator's ``walk_to`` (truth pose and ball; it stops where its speed would carry it
+  to the spot, ``STOP_LEAD_S``, and checks the ball standing still) to where the ball lies at its left foot's
   kick spot facing the aim (the beam's heading), then asks the motion core for a ``--kick-speed`` kick;
   ``distance_m`` the median roll until the ball stops (10 s at most), ``direction_error_deg`` the
   median angle between the roll and the aim; a success rolls at least 2 m within 20 deg of the aim
@@ -69,6 +70,9 @@ DEBUG_KICK = False
 #: how far (x, y; m) the ball may lie from the kick spot when the kick starts: the kick's offline trials
 #: hold 95 % success with the ball 4 cm nearer or farther, 55-70 % with it 4 cm to the side
 KICK_SPOT_TOLERANCE_M = (0.04, 0.02)
+#: a walking robot told to stop stands this long of its present speed farther on (s); of 0.3, 0.5, 0.8,
+#: 1.0 and 1.3 s, 0.8 s put the ball within the kick's tolerance most often (3 of 5; the others 0-2 of 5)
+STOP_LEAD_S = 0.8
 
 
 def torso_up_z(quat) -> float:
@@ -291,9 +295,14 @@ async def kick(b: Bench, rng, trials: int, ball: dict, speed_mps: float, placed:
         while not at_spot and not fell and b.time_s < t_end:
             # walk in, stop, and look again: the walk steps on while it decelerates (5-12 cm at the
             # approach's speed), so the spot is checked standing still
+            hist = []
             for _ in range(int(25.0 / DT)):
                 pose = Pose(AGENT, 0, float(b.pos[0]), float(b.pos[1]), b.yaw)
-                if math.hypot(tx - pose.x, ty - pose.y) < 0.03 and abs(wrap_angle(aim - pose.theta)) < math.radians(4.0):
+                hist.append((pose.x, pose.y))
+                # where the robot stands once stopped: it walks on for about STOP_LEAD_S at its speed
+                vx, vy = ((hist[-1][0] - hist[-13][0]) / (12 * DT), (hist[-1][1] - hist[-13][1]) / (12 * DT)) if len(hist) > 13 else (0.0, 0.0)
+                px, py = pose.x + vx * STOP_LEAD_S, pose.y + vy * STOP_LEAD_S
+                if math.hypot(tx - px, ty - py) < 0.02 and abs(wrap_angle(aim - pose.theta)) < math.radians(4.0):
                     break
                 await b.cycle(walk_to(pose, tx, ty, aim, params, face_travel_beyond_m=0.6))
                 if b.fallen:
