@@ -119,6 +119,8 @@ def behaviour_limits(profile: MotionProfile) -> dict[str, float]:
 #: it was sent, and a ball hit this far off the foot's centre still goes (the kick's offline trials
 #: perturb it by 2 cm)
 KICK_WINDOW_M = 0.04
+#: how far (m) a walking T1 told to stop steps on (5-12 cm in bench walk's approaches)
+KICK_STOP_DRIFT_M = 0.08
 #: the most the body may face away from the aim for a straight kick (rad): the kick's direction target
 KICK_FACING_RAD = math.radians(8.0)
 
@@ -132,7 +134,8 @@ def hero_kick(profile: MotionProfile, kick_speed_mps: float) -> dict[str, float]
     out = {
         "approach_behind_m": x,
         "kick_reach_min_m": x - KICK_WINDOW_M,
-        "kick_reach_max_m": x + KICK_WINDOW_M,
+        # a ball this much farther is asked for too: the walk steps on 5-12 cm toward it while it stops
+        "kick_reach_max_m": x + KICK_WINDOW_M + KICK_STOP_DRIFT_M,
         "kick_lateral_m": KICK_WINDOW_M,
         "kick_foot_offset_m": abs(y),
         "kick_max_angle_rad": KICK_FACING_RAD,

@@ -46,6 +46,9 @@ STILL_DPS = 40.0
 #: the gains of lying flat (N m/rad, N m s/rad): enough to straighten the legs, soft enough not to bounce
 FLAT_KP = 50.0
 FLAT_KD = 2.0
+#: a kick asked starts once the walk has stopped, if that takes no longer than this (s): a stop from
+#: 0.4 m/s takes 1.5 s offline, from 0.15 m/s 0.9 s
+KICK_COMMIT_S = 2.5
 _UPRIGHT_COS = math.cos(LYING_TILT_RAD)
 
 
@@ -106,6 +109,9 @@ class MotionCore:
         self.kicks = 0
         self.drops = 0
         self._reset = JointReset()
+        #: a kick asked and not yet started: (speed m/s, foot, server time asked s)
+        self._kick_pending: tuple[float, str, float] | None = None
+        self._time_s = 0.0
         self.attitude = AttitudeFilter()
         #: falls seen (upright -> lying), get-ups started, get-ups that ended upright
         self.falls = 0
@@ -148,6 +154,7 @@ class MotionCore:
         self._beamed = beamed
         if beamed:
             self._lying_flat = False
+            self._kick_pending = None
             self.getup.side = None
             if self.kick is not None:
                 self.kick.side = None
@@ -166,9 +173,10 @@ class MotionCore:
         """This cycle's joint commands (every actuator) for the ``walk`` command and the ``head`` target.
 
         ``kick`` (speed m/s, direction rad from the heading, counter-clockwise) asks for a kick with the
-        ``kick_foot`` leg ("left" default, "right"): the walk stops, and once it stands the kick plays to
-        its end whatever the next actions ask; the walk then goes on from the joints measured. A kick
-        asked while the robot lies, gets up or kicks is ignored."""
+        ``kick_foot`` leg ("left" default, "right"): the walk stops, and once it stands (within
+        ``KICK_COMMIT_S`` of the ask) the kick plays to its end whatever the next actions ask; the walk
+        then goes on from the joints measured. A kick asked while the robot lies, gets up or kicks is
+        ignored."""
         t0 = time.thread_time()
         w = self.walk
         joints = percept.joints_rad
@@ -176,6 +184,7 @@ class MotionCore:
         for i, j in enumerate(self._joints):
             q[i] = math.degrees(joints.get(j, 0.0))
         gyro = percept.gyro_dps
+        self._time_s = percept.server_time_s
         if self._reset.update(joints.values()):
             # the server put the robot down upright with every joint at 0 (the referee's drop of a robot
             # too long on the ground, a beam by a trainer): whatever was playing is over
@@ -192,7 +201,8 @@ class MotionCore:
         if self._restart:
             w.reset(np.zeros_like(q) if self._beamed else q)
             self._restart = self._beamed = False
-        vx, vy, omega = walk if walk is not None and self._upright and kick is None else (0.0, 0.0, 0.0)
+        stopping = kick is not None or self._kick_pending is not None
+        vx, vy, omega = walk if walk is not None and self._upright and not stopping else (0.0, 0.0, 0.0)
         w.command(vx, vy, omega)
         cmd = w.step(np.radians(np.asarray(gyro, dtype=float)), np.asarray(percept.acc_mps2, dtype=float))
         r = self.robot
@@ -264,8 +274,20 @@ class MotionCore:
             if not k.active:
                 self._restart = True  # the last keyframe is the stance: the walk goes on from there
             return cmd
-        if kick is None or not self._upright or self._restart or not self.walk.standing:
+        now = self._time_s
+        if kick is not None and self._upright:
+            # a kick asked is a kick committed: the walk steps on while it stops (5-12 cm), which may carry
+            # the ball out of the window the coordinator asked it in
+            self._kick_pending = (float(kick[0]), kick_foot if kick_foot in ("left", "right") else "left", now)
+        pending = self._kick_pending
+        if pending is None:
             return None
+        if not self._upright or now - pending[2] > KICK_COMMIT_S:
+            self._kick_pending = None
+            return None
+        if self._restart or not self.walk.standing:
+            return None
+        self._kick_pending = None
         self.kicks += 1
-        k.start(kick_foot if kick_foot in ("left", "right") else "left", float(kick[0]), q_deg)
+        k.start(pending[1], pending[0], q_deg)
         return k.step(np.radians(np.asarray(gyro_dps, dtype=float)))
