@@ -594,7 +594,7 @@ class Localizer:
         at the touchline): the pose is forgotten, the next frames find it."""
         if self._joint_reset.update(percept.joints_rad.values()):
             # the robot stands upright where it was put: the attitude starts again from the accelerometer
-            # (the gyroscope saw no turn; waiting for its quiet samples kept a dropped robot "lying" 0.9 s)
+            # (the gyroscope saw no turn, and its quiet samples would take 0.9 s to say so)
             self._attitude.reset()
             self._attitude.update(percept.server_time_s, percept.gyro_dps, percept.acc_mps2)
             if self._since_beam > BEAM_RESET_PERCEPTS:

@@ -35,6 +35,7 @@ import time
 
 import numpy as np
 
+from services.motion.getup import GetUp, keyframe_vector, load_getup, lying_side
 from shared.attitude import AttitudeFilter, LYING_TILT_RAD
 from shared.robots import T1, JointReset, RobotModel
 from shared.schemas import Percept
@@ -92,7 +93,6 @@ class MotionCore:
         self._beamed = False
         #: thread CPU (s) of the last step, for the motion_ms gauge
         self.last_cpu_s = 0.0
-        from services.motion.getup import GetUp, load_getup
 
         self.getup = GetUp(names, self.walk.stance_deg(), load_getup(), limits_deg=self.walk.t1.limits_deg(),
                            pitch_ref_deg=math.degrees(self.walk.p.torso_pitch))
@@ -120,8 +120,6 @@ class MotionCore:
         #: falls the core did not get up from because the motion is not good enough (MIN_SUCCESS)
         self.getups_skipped = 0
         #: lying flat: every joint at 0 but the arms along the body (the get-up's flat pose), soft
-        from services.motion.getup import keyframe_vector
-
         self._flat = np.zeros((len(names), 5))
         self._flat[:, 0] = keyframe_vector(names, {"sr": -75.0}, np.zeros(len(names)))
         self._flat[:, 2] = FLAT_KP
@@ -217,8 +215,6 @@ class MotionCore:
 
     def _getup_step(self, q_deg: np.ndarray, gyro_dps) -> np.ndarray | None:
         """The get-up's command this cycle, or None when the walk drives the joints."""
-        from services.motion.getup import lying_side
-
         gu = self.getup
         if gu.active:
             cmd = gu.step(gyro_dps, self.attitude.up)

@@ -34,7 +34,7 @@ each motion in the offline model on held-out falls. A motion that gets the robot
 up in fewer than ``MIN_SUCCESS`` of them is not played (:attr:`GetUp.enabled`):
 rcssservermj's referee stands a robot up at the touchline after 15 s with its
 torso on the ground (``ground_max_time``), but only while the torso lies below
-0.15 m; a failed attempt lifts it (the T1's keyframe get-ups so far end on hands
+0.15 m; a failed attempt lifts it (the T1's searched keyframe get-ups end on hands
 and feet, 0.3 m up) and so keeps the robot out of the game for good.
 """
 
